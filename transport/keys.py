@@ -9,8 +9,10 @@ swarm/<run>/sim/field                queryable: FieldQuery -> FieldReading
 swarm/<run>/sim/leg/<robot>          Leg telemetry (ground truth; no faults)
 swarm/<run>/sim/end/<sender>         MissionEnd (sender is the simulator, id -1 -> "sim")
 swarm/<run>/clock/...                virtual clock protocol
+swarm/<run>/ctl/shutdown             the runner tells worker processes to close
 swarm/<run>/alive/<participant>      liveliness tokens
 swarm/<run>/robot/<robot>/knowledge  queryable: the robot's model on a grid
+swarm/<run>/robot/<robot>/report     queryable: the robot's counters and logs (end of mission)
 ```
 """
 
@@ -24,8 +26,10 @@ __all__ = [
     "alive",
     "alive_all",
     "clock",
+    "control",
     "field",
     "knowledge",
+    "report",
     "participant_name",
     "parse_participant",
     "root",
@@ -41,9 +45,7 @@ SIM_ID = -1  # participant id of the simulator (ordered before robots at equal t
 def validate_run_id(run: str) -> str:
     """Return ``run`` if it is a valid key chunk, else raise ValueError naming it."""
     if not isinstance(run, str) or not RUN_ID_PATTERN.match(run):
-        raise ValueError(
-            f"run id must be 1-64 characters of [A-Za-z0-9_-] (got {run!r})"
-        )
+        raise ValueError(f"run id must be 1-64 characters of [A-Za-z0-9_-] (got {run!r})")
     return run
 
 
@@ -83,8 +85,16 @@ def knowledge(run: str, robot: int) -> str:
     return f"{root(run)}/robot/{int(robot)}/knowledge"
 
 
+def report(run: str, robot: int) -> str:
+    return f"{root(run)}/robot/{int(robot)}/report"
+
+
 def clock(run: str, *chunks: str) -> str:
     return "/".join([root(run), "clock", *chunks])
+
+
+def control(run: str, what: str) -> str:
+    return f"{root(run)}/ctl/{what}"
 
 
 def alive(run: str, pid: int) -> str:

@@ -37,7 +37,11 @@ def derive_key(seed: int, *parts: KeyPart) -> int:
         if isinstance(part, bool) or not isinstance(part, int | str):
             raise TypeError(f"rng key parts must be int or str (got {part!r})")
         if isinstance(part, int):
-            h.update(b"i" + struct.pack("<q", part) if -(2**63) <= part < 2**63 else b"I" + str(part).encode())
+            h.update(
+                b"i" + struct.pack("<q", part)
+                if -(2**63) <= part < 2**63
+                else b"I" + str(part).encode()
+            )
         else:
             raw = part.encode()
             h.update(b"s" + struct.pack("<I", len(raw)) + raw)

@@ -1,0 +1,253 @@
+"""Bayes-Swarm's acquisition: source seeking h (Eqs. 10-11) and knowledge gain g (Eqs. 12-13).
+
+    x_r^{k+1} = argmax_x  α·h(x) + (1-α)·g(x)   s.t. |x - x_r| ≤ V·T, x in the arena   (Eqs. 8-9)
+    h(x) = 1 / (1 + |x - x̄*|²),  x̄* = argmax μ                                     (Eqs. 10-11)
+    g(x) = ∫₀¹ σ(s(u)) du / σ_f,  s(u) = u·x + (1-u)·x_r                             (Eqs. 12-13)
+
+σ is the latent std conditioned on the robot's data and on peers' planned-path pseudo-inputs, over
+the prior latent std σ_f, so g ∈ [0, 1] like h. h is in metres (not rescaled; see docs).
+
+Candidates lie on rays from x_r; the σ samples of a ray are shared by all its candidate radii
+(cumulative trapezoid), so one batched σ evaluation scores the whole fan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from agents.brain.gp import GaussianProcess, VarianceModel
+from agents.brain.policy import ArenaSpec
+
+__all__ = [
+    "AcquisitionResult",
+    "expected_source",
+    "maximize_acquisition",
+    "path_gain",
+    "pseudo_inputs",
+    "ray_lengths",
+    "source_term",
+]
+
+
+def source_term(points: np.ndarray, x_star: np.ndarray) -> np.ndarray:
+    """Eq. (10): h(x) = 1 / (1 + |x - x̄*|²), in metres."""
+    d = np.asarray(points, dtype=np.float64) - np.asarray(x_star, dtype=np.float64)
+    return 1.0 / (1.0 + np.einsum("...i,...i->...", d, d))
+
+
+def expected_source(
+    gp: GaussianProcess,
+    arena: ArenaSpec,
+    *,
+    grid_size: int = 50,
+    n_starts: int = 3,
+    x0: np.ndarray | None = None,
+    tol_m: float = 1e-4,
+) -> tuple[np.ndarray, float]:
+    """Eq. (11): x̄* = argmax of the GP mean over the arena.
+
+    A ``grid_size``² grid (cell centres) plus the training points seed the search; the best
+    ``n_starts`` distinct seeds (and ``x0``, e.g. the previous x̄*) are refined by L-BFGS-B with
+    the analytic mean gradient inside the arena bounds.
+
+    Returns:
+        (x̄*, μ(x̄*)).
+    """
+    lo, hi = arena.lower, arena.upper
+    xs = lo[0] + (np.arange(grid_size) + 0.5) * (hi[0] - lo[0]) / grid_size
+    ys = lo[1] + (np.arange(grid_size) + 0.5) * (hi[1] - lo[1]) / grid_size
+    M = gp.predict_mean_grid(xs, ys)
+    grid_pts = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    cand = np.vstack([grid_pts, arena.clip(gp.X_)])
+    vals = np.concatenate([M.ravel(), gp.mean_at_training_points()])
+    order = np.argsort(-vals, kind="stable")
+    starts: list[np.ndarray] = []
+    sep = 2.0 * float(np.max(hi - lo)) / grid_size
+    for i in order:
+        if all(np.max(np.abs(cand[i] - s)) > sep for s in starts):
+            starts.append(cand[i])
+        if len(starts) >= n_starts:
+            break
+    if x0 is not None:
+        starts.append(arena.clip(np.asarray(x0, dtype=np.float64)))
+    best_x, best_v = cand[order[0]].copy(), float(vals[order[0]])
+    scale = float(np.max(hi - lo))
+
+    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
+        m, g = gp.predict_mean_grad(z * scale)
+        return -m, -g * scale
+
+    bounds = list(zip(lo / scale, hi / scale, strict=True))
+    for s in starts:
+        res = minimize(
+            neg,
+            s / scale,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"ftol": 1e-14, "gtol": tol_m * 1e-3, "maxiter": 100},
+        )
+        x = arena.clip(res.x * scale)
+        v = gp.predict_mean_grad(x)[0]
+        if v > best_v:
+            best_x, best_v = x, v
+    return best_x, best_v
+
+
+def ray_lengths(position: np.ndarray, directions: np.ndarray, arena: ArenaSpec) -> np.ndarray:
+    """Distance from ``position`` along each unit direction to the arena boundary."""
+    p = arena.clip(np.asarray(position, dtype=np.float64))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        t_hi = np.where(directions > 0, (arena.upper - p) / directions, np.inf)
+        t_lo = np.where(directions < 0, (arena.lower - p) / directions, np.inf)
+    return np.maximum(np.minimum(t_hi, t_lo).min(axis=1), 0.0)
+
+
+def path_gain(
+    vm: VarianceModel, start: np.ndarray, ends: np.ndarray, n_nodes: int = 17
+) -> np.ndarray:
+    """Eq. (12) for arbitrary end points: the trapezoid mean of σ/σ_f along each straight path.
+
+    Args:
+        vm: variance model (data + pseudo-inputs).
+        start: x_r, shape (2,).
+        ends: end points, shape (k, 2).
+        n_nodes: trapezoid nodes per path, including both ends.
+    """
+    ends = np.atleast_2d(np.asarray(ends, dtype=np.float64))
+    u = np.linspace(0.0, 1.0, n_nodes)
+    pts = start[None, None, :] + u[None, :, None] * (ends - start)[:, None, :]
+    s = vm.std_normalized(pts.reshape(-1, 2)).reshape(len(ends), n_nodes)
+    return (s[:, 1:] + s[:, :-1]).sum(axis=1) / (2.0 * (n_nodes - 1))
+
+
+def _ray_gain(vm: VarianceModel, position, dirs, lengths, n_radii) -> tuple[np.ndarray, np.ndarray]:
+    """g at radii r_k = k·len/n_radii (k = 1..n_radii) of every ray, sharing σ samples.
+
+    Returns (points (n_rays, n_radii, 2), g (n_rays, n_radii)).
+    """
+    k = np.arange(1, n_radii + 1) / n_radii
+    pts = position + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
+    s0 = vm.std_normalized(position[None, :])[0]
+    s = vm.std_normalized(pts.reshape(-1, 2)).reshape(len(dirs), n_radii)
+    # cumulative trapezoid with equal steps; mean over the path = integral / length
+    seg = 0.5 * (s + np.concatenate([np.full((len(dirs), 1), s0), s[:, :-1]], axis=1))
+    g = np.cumsum(seg, axis=1) / np.arange(1, n_radii + 1)
+    return pts, g
+
+
+def pseudo_inputs(segments: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Peers' planned sample points: along each segment (start, end) every ``spacing_m`` metres
+    after the start, and the end point itself (the samples the peer will take)."""
+    segs = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+    out = []
+    for a, b in segs:
+        length = float(np.hypot(*(b - a)))
+        if length <= 1e-12:
+            out.append(b[None, :])
+            continue
+        u = np.arange(1, math.floor(length / spacing_m + 1e-9) + 1) * spacing_m / length
+        if u.size == 0 or u[-1] < 1.0 - 1e-9:
+            u = np.append(u, 1.0)
+        out.append(a + u[:, None] * (b - a))
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+@dataclass
+class AcquisitionResult:
+    """The chosen waypoint and the terms of the objective there."""
+
+    waypoint: np.ndarray
+    value: float
+    h: float
+    g: float
+    exploratory: bool
+    n_candidates: int
+
+
+def maximize_acquisition(
+    vm: VarianceModel,
+    x_star: np.ndarray,
+    position: np.ndarray,
+    reach_m: float,
+    arena: ArenaSpec,
+    *,
+    alpha: float,
+    min_step_m: float,
+    n_rays: int = 64,
+    n_radii: int = 8,
+    phase: float = 0.0,
+    refine_rounds: int = 3,
+    refine_radii: int = 16,
+    near_source_m: float = 5e-3,
+) -> AcquisitionResult:
+    """Eqs. (8)-(9): maximise α·h + (1-α)·g over the reachable disc inside the arena.
+
+    Candidates: ``n_rays`` rays at angles (j + phase)·2π/n_rays plus one ray aimed at x̄*, each
+    clipped to min(reach, distance to the arena boundary), scored at ``n_radii`` radii (so x̄*
+    itself is a candidate when within reach). Refinement: ``refine_rounds`` rounds of four rays
+    at ±¼, ±½ of the current angular spacing around the best ray (halving the spacing each
+    round), each scored at ``refine_radii`` radii. Every candidate satisfies both constraints by
+    construction.
+
+    No standing still: if the best step is shorter than ``min_step_m`` and x̄* is not within
+    reach farther than ``near_source_m``, the robot takes the exploratory step: the end point of
+    the full-length ray (length ≥ ``min_step_m``) with the largest g, ties to the lowest angle
+    index.
+    """
+    position = arena.clip(np.asarray(position, dtype=np.float64))
+    x_star = np.asarray(x_star, dtype=np.float64)
+    ang = (np.arange(n_rays) + phase) * (2.0 * math.pi / n_rays)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    to_star = x_star - position
+    d_star = float(np.hypot(*to_star))
+    if d_star > 1e-12:
+        dirs = np.vstack([dirs, to_star / d_star])
+    lengths = np.minimum(ray_lengths(position, dirs, arena), reach_m)
+    if d_star > 1e-12:
+        lengths[-1] = min(lengths[-1], d_star)
+    pts, g = _ray_gain(vm, position, dirs, lengths, n_radii)
+    h = source_term(pts, x_star)
+    f = alpha * h + (1.0 - alpha) * g
+    f[lengths <= 0.0] = -np.inf
+    n_cand = f.size
+    j, k = np.unravel_index(int(np.argmax(f)), f.shape)
+    best = (float(f[j, k]), pts[j, k].copy(), float(h[j, k]), float(g[j, k]))
+    best_angle = math.atan2(dirs[j, 1], dirs[j, 0])
+    spacing = 2.0 * math.pi / n_rays
+    for _ in range(refine_rounds):
+        a = best_angle + spacing * np.array([-0.5, -0.25, 0.25, 0.5])
+        rd = np.stack([np.cos(a), np.sin(a)], axis=1)
+        rl = np.minimum(ray_lengths(position, rd, arena), reach_m)
+        rp, rg = _ray_gain(vm, position, rd, rl, refine_radii)
+        rh = source_term(rp, x_star)
+        rf = alpha * rh + (1.0 - alpha) * rg
+        rf[rl <= 0.0] = -np.inf
+        n_cand += rf.size
+        jj, kk = np.unravel_index(int(np.argmax(rf)), rf.shape)
+        if rf[jj, kk] > best[0]:
+            best = (float(rf[jj, kk]), rp[jj, kk].copy(), float(rh[jj, kk]), float(rg[jj, kk]))
+            best_angle = float(a[jj])
+        spacing *= 0.5
+    value, wp, hv, gv = best
+    step = float(np.hypot(*(wp - position)))
+    star_reachable = d_star <= reach_m + 1e-12 and d_star > near_source_m
+    exploratory = False
+    if step < min_step_m and not star_reachable:
+        full = np.where(lengths[:n_rays] >= min_step_m)[0]
+        if full.size:
+            jj = int(full[np.argmax(g[full, -1])])
+            wp, hv, gv = pts[jj, -1].copy(), float(h[jj, -1]), float(g[jj, -1])
+            value = alpha * hv + (1.0 - alpha) * gv
+            exploratory = True
+    # numerical safety: projection onto the box then onto the disc never increases the step
+    wp = arena.clip(wp)
+    d = wp - position
+    dn = float(np.hypot(*d))
+    if dn > reach_m:
+        wp = position + d * (reach_m / dn)
+    return AcquisitionResult(wp, value, hv, gv, exploratory, n_cand)

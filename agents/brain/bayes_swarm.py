@@ -1,0 +1,165 @@
+"""The Bayes-Swarm policy (Alg. 2, takeDecision), built on the GP and the acquisition."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from agents.brain.acquisition import expected_source, maximize_acquisition, pseudo_inputs
+from agents.brain.downsample import downsample
+from agents.brain.first_decision import first_waypoint
+from agents.brain.gp import GaussianProcess
+from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec
+from transport.rng import keyed_uniform
+
+__all__ = ["BayesSwarmPolicy"]
+
+
+class BayesSwarmPolicy:
+    """Bayes-Swarm (Ghassemi & Chowdhury, IDETC 2019), one instance per robot.
+
+    Args:
+        arena: the arena bounds.
+        motion: speed V, sample rate, Alg. 1's spread Δθ, success radius ε.
+        alpha: exploitation coefficient α of Eq. (8), in [0, 1].
+        n_max: down-sampling budget N_max (Alg. 2).
+        refit_every: hyperparameters are re-fitted every this many decisions (Cholesky appends or
+            refactorisations with fixed hyperparameters in between).
+        seed: mission seed; with (robot, decision index) it sets the angular phase of the
+            candidate rays (``keyed_uniform(seed, "policy", "bayes-swarm", robot, k)``).
+        n_rays, n_radii: the candidate fan (rays × radii per ray).
+        grid_size: the coarse grid of the x̄* search (grid_size² cells).
+        min_points_for_mle: below this, prior hyperparameters are used.
+        prior_length_scale_m: prior ℓ; default a quarter of the arena's shorter side.
+        near_radius_factor: points within this × V·T of the robot are kept when thinning.
+
+    Raises:
+        ValueError: a parameter is out of range.
+    """
+
+    name = "bayes-swarm"
+
+    def __init__(
+        self,
+        arena: ArenaSpec,
+        motion: MotionSpec,
+        alpha: float = 0.4,
+        n_max: int = 400,
+        refit_every: int = 4,
+        seed: int = 0,
+        *,
+        n_rays: int = 64,
+        n_radii: int = 8,
+        grid_size: int = 50,
+        min_points_for_mle: int = 30,
+        prior_length_scale_m: float | None = None,
+        near_radius_factor: float = 2.0,
+    ) -> None:
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"'alpha' must be in [0, 1] (got {alpha!r})")
+        if n_max < 16:
+            raise ValueError(f"'n_max' must be >= 16 (got {n_max!r})")
+        if n_rays < 4 or n_radii < 1 or grid_size < 2:
+            raise ValueError(
+                f"need n_rays >= 4, n_radii >= 1, grid_size >= 2 "
+                f"(got {n_rays!r}, {n_radii!r}, {grid_size!r})"
+            )
+        if not (motion.speed_mps > 0 and motion.sample_rate_hz > 0):
+            raise ValueError(f"speed and sample rate must be > 0 (got {motion!r})")
+        self.arena = arena
+        self.motion = motion
+        self.alpha = float(alpha)
+        self.n_max = int(n_max)
+        self.refit_every = int(refit_every)
+        self.seed = int(seed)
+        self.n_rays = int(n_rays)
+        self.n_radii = int(n_radii)
+        self.grid_size = int(grid_size)
+        self.near_radius_factor = float(near_radius_factor)
+        spacing = motion.speed_mps / motion.sample_rate_hz
+        size = arena.size
+        diag = float(np.hypot(*size))
+        ell0 = float(min(size)) / 4.0 if prior_length_scale_m is None else prior_length_scale_m
+        ell_lo = min(2.0 * spacing, ell0)
+        self.gp = GaussianProcess(
+            length_scale=ell0,
+            signal_var=1.0,
+            noise_var=1e-4,
+            length_scale_bounds=(ell_lo, max(2.0 * diag, ell0)),
+            signal_var_bounds=(1e-2, 1e2),
+            noise_var_bounds=(1e-6, 1.0),
+            min_points_for_mle=min_points_for_mle,
+            refit_every=refit_every,
+        )
+        self.x_star_: np.ndarray | None = None
+
+    @property
+    def sample_spacing_m(self) -> float:
+        return self.motion.speed_mps / self.motion.sample_rate_hz
+
+    def decide(self, state: DecisionState) -> Decision:
+        """Alg. 2: the next waypoint for ``state``; see the module and ``docs/policies.md``."""
+        reach = self.motion.speed_mps * state.horizon_s
+        position = self.arena.clip(np.asarray(state.position, dtype=np.float64))
+        X = np.asarray(state.X, dtype=np.float64).reshape(-1, 2)
+        y = np.asarray(state.y, dtype=np.float64).ravel()
+        if state.decision_index == 0 or X.shape[0] == 0:
+            # Alg. 1 (also the fallback when nothing has been observed yet)
+            wp = first_waypoint(
+                state.robot,
+                state.n_robots,
+                position,
+                self.motion.spread_deg,
+                self.motion.speed_mps,
+                state.horizon_s,
+                self.arena,
+            )
+            return Decision(waypoint=wp, expected_source=None, info={"first": 1.0})
+        t0 = time.perf_counter()  # diagnostics only: never feeds a decision
+        n_raw = X.shape[0]
+        if n_raw > self.n_max:
+            keep = downsample(X, self.n_max, position, self.near_radius_factor * reach)
+            X, y = X[keep], y[keep]
+        action = self.gp.update(X, y)
+        t1 = time.perf_counter()
+        x_star, mu_star = expected_source(
+            self.gp, self.arena, grid_size=self.grid_size, x0=self.x_star_
+        )
+        self.x_star_ = x_star
+        P = pseudo_inputs(state.peer_segments, self.sample_spacing_m)
+        vm = self.gp.with_pseudo_inputs(P)
+        phase = keyed_uniform(self.seed, "policy", self.name, state.robot, state.decision_index)
+        res = maximize_acquisition(
+            vm,
+            x_star,
+            position,
+            reach,
+            self.arena,
+            alpha=self.alpha,
+            min_step_m=self.sample_spacing_m,
+            n_rays=self.n_rays,
+            n_radii=self.n_radii,
+            phase=phase,
+            near_source_m=0.1 * self.motion.epsilon_m,
+        )
+        t2 = time.perf_counter()
+        hp = self.gp.hyperparameters_
+        info = {
+            "fit_ms": 1e3 * (t1 - t0),
+            "acq_ms": 1e3 * (t2 - t1),
+            "n": float(X.shape[0]),
+            "n_raw": float(n_raw),
+            "n_pseudo": float(P.shape[0]),
+            "g": res.g,
+            "h": res.h,
+            "objective": res.value,
+            "refit": float(action == "fit"),
+            "exploratory": float(res.exploratory),
+            "mu_star": float(mu_star),
+            "length_scale": hp["length_scale"],
+            "noise_var": hp["noise_var"],
+            "step_m": float(math.hypot(*(res.waypoint - position))),
+        }
+        return Decision(waypoint=res.waypoint, expected_source=x_star, info=info)

@@ -1,0 +1,79 @@
+"""The policy registry: policy names to constructors, all built from plain values.
+
+``swarm`` builds each robot's policy through :func:`make_policy` so that Bayes-Swarm and every
+baseline run through the same runtime, transport and referee.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from agents.brain.bayes_swarm import BayesSwarmPolicy
+from agents.brain.policy import ArenaSpec, MotionSpec, Policy
+
+__all__ = ["POLICIES", "PolicyError", "make_policy", "policy_names"]
+
+
+class PolicyError(ValueError):
+    """Raised for an unknown policy name or a parameter the policy does not take."""
+
+
+Factory = Callable[..., Policy]
+
+
+def _bayes_swarm(
+    arena: ArenaSpec,
+    motion: MotionSpec,
+    *,
+    alpha: float,
+    n_max: int,
+    seed: int,
+    robot: int,
+    n_robots: int,
+    params: Mapping[str, Any],
+) -> Policy:
+    return BayesSwarmPolicy(arena, motion, alpha=alpha, n_max=n_max, seed=seed, **params)
+
+
+POLICIES: dict[str, Factory] = {"bayes-swarm": _bayes_swarm}
+
+
+def policy_names() -> list[str]:
+    """The registered policy names, sorted."""
+    return sorted(POLICIES)
+
+
+def make_policy(
+    name: str,
+    arena: ArenaSpec,
+    motion: MotionSpec,
+    *,
+    alpha: float = 0.4,
+    n_max: int = 400,
+    seed: int = 0,
+    robot: int = 0,
+    n_robots: int = 1,
+    params: Mapping[str, Any] | None = None,
+) -> Policy:
+    """Build one robot's policy.
+
+    Raises:
+        PolicyError: unknown name, or a parameter the policy does not accept.
+    """
+    factory = POLICIES.get(name)
+    if factory is None:
+        raise PolicyError(f"unknown policy {name!r}; known: {', '.join(policy_names())}")
+    try:
+        return factory(
+            arena,
+            motion,
+            alpha=alpha,
+            n_max=n_max,
+            seed=seed,
+            robot=robot,
+            n_robots=n_robots,
+            params=dict(params or {}),
+        )
+    except TypeError as exc:
+        raise PolicyError(f"policy {name!r}: bad parameter ({exc})") from exc

@@ -1,0 +1,511 @@
+"""The robot: the asyncio runtime around a pure policy.
+
+One ``Robot`` per robot, as a task on its process's bus and clock host. The loop is the design's:
+
+```
+join: liveliness token, register with the clock
+first decision (Alg. 1)
+loop:
+    broadcast Plan{position, next waypoint, observations of the last leg}   (radio, faults apply)
+    publish Leg{start, end, t_start, t_end}                                  (sim plane, no faults)
+    await clock.sleep_until(arrival)
+    sense: one FieldQuery for the sample points of the leg (sample_rate along the path)
+    drain the inbox: add peers' observations, update each peer's planned segment
+    stop if the mission has ended
+    decide the next waypoint with the policy
+```
+
+This is the only asyncio module in ``agents``. It never sees ground truth: it senses through the
+simulator's queryable and is configured with plain values.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+import numpy as np
+
+from agents.brain.downsample import downsample
+from agents.brain.gp import GaussianProcess
+from agents.brain.policy import ArenaSpec, DecisionState, MotionSpec, Policy
+from transport import keys
+from transport.bus import Bus
+from transport.clock import MissionOver, Participant
+from transport.codec import Codec
+from transport.errors import DecodeError
+from transport.faults import FaultConfig, FaultInjector
+from transport.messages import (
+    FieldQuery,
+    FieldReading,
+    KnowledgeQuery,
+    KnowledgeReply,
+    Leg,
+    MissionEnd,
+    Plan,
+)
+
+__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "leg_samples"]
+
+log = logging.getLogger(__name__)
+
+RADIO = "radio"
+LEG = "sim/leg"
+END = "sim/end"
+ROBOT_STREAMS = (RADIO, END)
+MAX_REPORT_EVENTS = 200_000  # message-log rows a robot keeps for the --out message log
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Plain values a robot is configured with (taken from the scenario by ``swarm``).
+
+    Attributes:
+        run: run id (key prefix).
+        robot: this robot's id, 0-based.
+        n_robots: configured swarm size (Alg. 1's fan-out).
+        start: start position.
+        arena: arena bounds.
+        motion: speed, sample rate, spread, epsilon.
+        first_horizon_s, horizon_s: decision horizons T (first decision, then the rest).
+        decision_time_s: virtual time a decision takes (0 by default).
+        seed: mission seed.
+        faults: the radio fault model (applied by this robot to what it receives).
+        crash_at_s: scheduled crash time of this robot (None: no crash).
+        field_timeout_s: how long to wait for the simulator's reading.
+        plan_expiry_s: a peer's plan is forgotten when this long past its planned arrival with
+            no newer plan (the peer is presumed lost). Deterministic, unlike liveliness.
+    """
+
+    run: str
+    robot: int
+    n_robots: int
+    start: tuple[float, float]
+    arena: ArenaSpec
+    motion: MotionSpec
+    first_horizon_s: float = 4.0
+    horizon_s: float = 10.0
+    decision_time_s: float = 0.0
+    seed: int = 0
+    faults: FaultConfig | None = None
+    crash_at_s: float | None = None
+    field_timeout_s: float = 10.0
+    plan_expiry_s: float = 30.0
+
+
+@dataclass
+class _PeerPlan:
+    start: np.ndarray
+    end: np.ndarray
+    t_arrival: float
+    seq: int
+
+
+@dataclass
+class RobotStats:
+    """Counters a robot reports at the end of a mission (served on ``robot/<id>/report``)."""
+
+    decisions: int = 0
+    distance_m: float = 0.0
+    radio_sent: int = 0
+    radio_bytes_sent: int = 0
+    observations_sent: int = 0
+    received: int = 0
+    delivered: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    malformed: int = 0
+    aoi_sum_s: float = 0.0
+    aoi_max_s: float = 0.0
+    decision_ms: list[float] = field(default_factory=list)
+    events: list[tuple] = field(default_factory=list)
+    crashed: bool = False
+    field_errors: int = 0
+
+
+def leg_samples(
+    start: np.ndarray, end: np.ndarray, t_start: float, t_end: float, rate_hz: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sample times and positions along a straight leg at ``rate_hz``.
+
+    Samples are taken at ``t_start + j / rate_hz`` for ``j = 1 .. floor((t_end - t_start) *
+    rate_hz)``: a 4 s first leg at 1 Hz gives 4 observations, as in the paper's snapshot.
+    """
+    duration = t_end - t_start
+    m = math.floor(duration * rate_hz + 1e-9)
+    if m <= 0 or duration <= 0:
+        return np.empty(0), np.empty((0, 2))
+    ts = t_start + np.arange(1, m + 1) / rate_hz
+    u = (ts - t_start) / duration
+    pts = start[None, :] + u[:, None] * (end - start)[None, :]
+    return ts, pts
+
+
+class Robot:
+    """One robot's runtime.
+
+    Args:
+        config: plain configuration values.
+        policy: the search policy (pure, synchronous).
+        participant: this robot's clock participant (streams ``radio`` and ``sim/end``).
+        bus: the process's bus (for the field query and the queryables).
+    """
+
+    def __init__(
+        self, config: RobotConfig, policy: Policy, participant: Participant, bus: Bus
+    ) -> None:
+        self.cfg = config
+        self.policy = policy
+        self.p = participant
+        self.bus = bus
+        self.codec = Codec(config.arena.bounds, compact=True)
+        self.faults = FaultInjector(config.faults or FaultConfig(), config.seed, config.robot)
+        self.stats = RobotStats()
+        self.position = np.asarray(config.start, dtype=float)
+        self._X: list[np.ndarray] = []
+        self._y: list[np.ndarray] = []
+        self._own: list[np.ndarray] = []
+        self._legs: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # t0, t1, a, b
+        self._peers: dict[int, _PeerPlan] = {}
+        self._pending: list[tuple[float, int, int, Plan]] = []
+        self._samples = 0
+        self._query_seq = 0
+        self._plan_seq = 0
+        self.ended: MissionEnd | None = None
+        self._knowledge_cache: tuple[int, Any] | None = None
+
+    # -- knowledge and report queryables --------------------------------------------------
+
+    def serve(self) -> None:
+        """Declare the knowledge and report queryables of this robot."""
+        self.bus.serve(keys.knowledge(self.cfg.run, self.cfg.robot), self._on_knowledge)
+        self.bus.serve(keys.report(self.cfg.run, self.cfg.robot), self._on_report)
+
+    def knowledge_model(self) -> GaussianProcess | None:
+        """The robot's GP of the signal (the policy's, or one fitted to the robot's data)."""
+        gp = getattr(self.policy, "gp", None)
+        if isinstance(gp, GaussianProcess) and gp.fitted:
+            return gp
+        X, y, own = self._data()
+        if len(y) < 2:
+            return None
+        if self._knowledge_cache is not None and self._knowledge_cache[0] == len(y):
+            return self._knowledge_cache[1]
+        keep = downsample(X, 400, self.position, own_mask=own)
+        model = GaussianProcess(arena_size=float(np.max(self.cfg.arena.size)))
+        model.fit(X[keep], y[keep])
+        self._knowledge_cache = (len(y), model)
+        return model
+
+    async def _on_knowledge(self, _key: str, payload: bytes) -> bytes:
+        q = self.codec.decode(payload, KnowledgeQuery)
+        if isinstance(q, DecodeError):
+            raise ValueError(f"bad knowledge query: {q.reason}")
+        xs = np.linspace(q.bounds[0][0], q.bounds[0][1], q.nx)
+        ys = np.linspace(q.bounds[1][0], q.bounds[1][1], q.ny)
+        gx, gy = np.meshgrid(xs, ys)
+        pts = np.column_stack([gx.ravel(), gy.ravel()])
+        model = self.knowledge_model()
+        if model is None:
+            mean = np.zeros(len(pts))
+            std = np.ones(len(pts))
+        else:
+            mean, std = model.predict(pts, return_std=True)
+        reply = KnowledgeReply(
+            run=self.cfg.run,
+            sender=self.cfg.robot,
+            seq=0,
+            t=self.p.now(),
+            mean=np.asarray(mean).reshape(q.ny, q.nx),
+            std=np.maximum(np.asarray(std), 0.0).reshape(q.ny, q.nx),
+            n_obs=int(sum(len(v) for v in self._y)),
+            decisions=self.stats.decisions,
+        )
+        return self.codec.encode(reply)
+
+    async def _on_report(self, _key: str, _payload: bytes) -> bytes:
+        s = self.stats
+        _X, y, own = self._data()
+        report = {
+            "robot": self.cfg.robot,
+            "decisions": s.decisions,
+            "distance_m": s.distance_m,
+            "radio_sent": s.radio_sent,
+            "radio_bytes_sent": s.radio_bytes_sent,
+            "observations_sent": s.observations_sent,
+            "received": s.received,
+            "delivered": s.delivered,
+            "dropped": dict(s.dropped),
+            "malformed": s.malformed,
+            "aoi_sum_s": s.aoi_sum_s,
+            "aoi_max_s": s.aoi_max_s,
+            "decision_ms": list(s.decision_ms),
+            "events": [list(e) for e in s.events],
+            "crashed": s.crashed,
+            "field_errors": s.field_errors,
+            "n_obs": len(y),
+            "n_own_obs": int(own.sum()) if len(own) else 0,
+            "position": [float(v) for v in self.position],
+            "peer_plans": {
+                str(k): [list(map(float, v.start)), list(map(float, v.end))]
+                for k, v in sorted(self._peers.items())
+            },
+            "legs": [
+                [t0, t1, list(map(float, a)), list(map(float, b))] for t0, t1, a, b in self._legs
+            ],
+        }
+        return msgpack.packb(report)
+
+    # -- data ---------------------------------------------------------------------------------
+
+    def _data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if not self._y:
+            return np.empty((0, 2)), np.empty(0), np.empty(0, dtype=bool)
+        return np.concatenate(self._X), np.concatenate(self._y), np.concatenate(self._own)
+
+    def _add(self, X: np.ndarray, y: np.ndarray, own: bool) -> None:
+        if len(y):
+            self._X.append(np.asarray(X, dtype=float))
+            self._y.append(np.asarray(y, dtype=float))
+            self._own.append(np.full(len(y), own))
+
+    def position_at(self, t: float) -> np.ndarray:
+        """Where this robot was (or is planned to be) at virtual time ``t``."""
+        for t0, t1, a, b in reversed(self._legs):
+            if t0 <= t:
+                if t >= t1 or t1 <= t0:
+                    return b.copy()
+                return a + (b - a) * ((t - t0) / (t1 - t0))
+        return np.asarray(self.cfg.start, dtype=float)
+
+    # -- the loop -------------------------------------------------------------------------
+
+    async def run(self) -> RobotStats:
+        """Run the robot until the mission ends or it crashes; returns its counters."""
+        await self.p.start()
+        try:
+            await self._loop()
+        except MissionOver:
+            pass
+        finally:
+            if not self.stats.crashed:
+                await self.p.finish()
+        return self.stats
+
+    async def _loop(self) -> None:
+        cfg = self.cfg
+        k = 0
+        waypoint = self._decide(k, cfg.first_horizon_s)
+        new_X, new_y = np.empty((0, 2)), np.empty(0)
+        while True:
+            t0 = self.p.now()
+            self._broadcast(waypoint, new_X, new_y, k)
+            dist = float(np.linalg.norm(waypoint - self.position))
+            t1 = t0 + dist / cfg.motion.speed_mps
+            start = self.position.copy()
+            self._legs.append((t0, t1, start, waypoint.copy()))
+            self.p.publish(
+                LEG,
+                self.codec.encode(
+                    Leg(
+                        run=cfg.run,
+                        sender=cfg.robot,
+                        seq=len(self._legs) - 1,
+                        t=t0,
+                        start=tuple(start),
+                        end=tuple(waypoint),
+                        t_start=t0,
+                        t_end=t1,
+                    )
+                ),
+            )
+            wake = t1
+            crash = cfg.crash_at_s is not None and cfg.crash_at_s < t1
+            if crash:
+                wake = max(cfg.crash_at_s, t0)
+            await self.p.sleep_until(wake)
+            if self._mission_ended():
+                self._truncate_last_leg(min(self.p.now(), self.ended.t_end))
+                return
+            if crash:
+                self._truncate_last_leg(wake)
+                self.stats.crashed = True
+                await self.p.leave()
+                return
+            self.stats.distance_m += dist
+            self.position = waypoint.copy()
+            new_X, new_y = await self._sense(start, waypoint, t0, t1)
+            self._add(new_X, new_y, own=True)
+            self._drain()
+            k += 1
+            if cfg.decision_time_s > 0:
+                await self.p.sleep_until(self.p.now() + cfg.decision_time_s)
+                self._drain()
+                if self._mission_ended():
+                    return
+            waypoint = self._decide(k, cfg.horizon_s)
+
+    def _mission_ended(self) -> bool:
+        for env in self.p.take(END):
+            msg = self.codec.decode(env.payload, MissionEnd)
+            if isinstance(msg, DecodeError):
+                self.stats.malformed += 1
+                continue
+            self.ended = msg
+        return self.ended is not None
+
+    def _truncate_last_leg(self, t: float) -> None:
+        if not self._legs:
+            return
+        t0, t1, a, _b = self._legs[-1]
+        pos = self.position_at(min(max(t, t0), t1))
+        self._legs[-1] = (t0, min(max(t, t0), t1), a, pos)
+        self.stats.distance_m += float(np.linalg.norm(pos - a))
+        self.position = pos
+
+    def _broadcast(self, waypoint: np.ndarray, X: np.ndarray, y: np.ndarray, k: int) -> None:
+        cfg = self.cfg
+        plan = Plan(
+            run=cfg.run,
+            sender=cfg.robot,
+            seq=self._plan_seq,
+            t=self.p.now(),
+            position=tuple(self.position),
+            waypoint=tuple(waypoint),
+            previous_waypoint=tuple(self._legs[-1][2]) if self._legs else tuple(self.position),
+            obs_X=X,
+            obs_y=y,
+            decision_index=k,
+        )
+        data = self.codec.encode(plan)
+        self.p.publish(RADIO, data)
+        self._plan_seq += 1
+        self.stats.radio_sent += 1
+        self.stats.radio_bytes_sent += len(data)
+        self.stats.observations_sent += len(y)
+
+    async def _sense(
+        self, a: np.ndarray, b: np.ndarray, t0: float, t1: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.cfg
+        _, pts = leg_samples(a, b, t0, t1, cfg.motion.sample_rate_hz)
+        if len(pts) == 0:
+            return np.empty((0, 2)), np.empty(0)
+        query = FieldQuery(
+            run=cfg.run,
+            sender=cfg.robot,
+            seq=self._query_seq,
+            t=self.p.now(),
+            points=pts,
+            first_sample_index=self._samples,
+        )
+        self._query_seq += 1
+        self._samples += len(pts)
+        replies = await self.bus.query(
+            keys.field(cfg.run), self.codec.encode(query), timeout_s=cfg.field_timeout_s
+        )
+        for r in replies:
+            if not r.ok:
+                continue
+            reading = self.codec.decode(r.payload, FieldReading)
+            if isinstance(reading, DecodeError) or len(reading.values) != len(pts):
+                self.stats.malformed += 1
+                continue
+            return pts, np.asarray(reading.values, dtype=float)
+        # The simulator did not answer: the robot carries on without these samples.
+        self.stats.field_errors += 1
+        log.warning("robot %d: no field reading for %d points", cfg.robot, len(pts))
+        return np.empty((0, 2)), np.empty(0)
+
+    def _drain(self) -> None:
+        """Take radio messages released by the clock, apply faults, merge what is delivered."""
+        cfg = self.cfg
+        s = self.stats
+        for env in self.p.take(RADIO):
+            s.received += 1
+            if env.sender == cfg.robot:
+                continue
+            plan = self.codec.decode(env.payload, Plan)
+            if isinstance(plan, DecodeError) or plan.sender != env.sender:
+                s.malformed += 1
+                continue
+            here = self.position_at(plan.t)
+            v = self.faults.judge(env.sender, plan.seq, plan.t, np.asarray(plan.position), here)
+            if len(s.events) < MAX_REPORT_EVENTS:
+                s.events.append(
+                    (
+                        plan.t,
+                        env.sender,
+                        cfg.robot,
+                        plan.seq,
+                        len(env.payload),
+                        v.delivered,
+                        v.cause or "",
+                        v.deliver_t if v.delivered else None,
+                    )
+                )
+            if not v.delivered:
+                s.dropped[v.cause] = s.dropped.get(v.cause, 0) + 1
+                continue
+            self._pending.append((v.deliver_t, env.sender, plan.seq, plan))
+        now = self.p.now()
+        # Merge in the fixed order (delivery time, sender, sequence number).
+        self._pending.sort(key=lambda e: (e[0], e[1], e[2]))
+        ready = [e for e in self._pending if e[0] <= now + 1e-12]
+        self._pending = [e for e in self._pending if e[0] > now + 1e-12]
+        for _deliver_t, sender, seq, plan in ready:
+            s.delivered += 1
+            age = now - plan.t
+            s.aoi_sum_s += age
+            s.aoi_max_s = max(s.aoi_max_s, age)
+            self._add(plan.obs_X, plan.obs_y, own=False)
+            dist = float(np.linalg.norm(np.subtract(plan.waypoint, plan.position)))
+            old = self._peers.get(sender)
+            if old is None or seq > old.seq:
+                self._peers[sender] = _PeerPlan(
+                    np.asarray(plan.position, dtype=float),
+                    np.asarray(plan.waypoint, dtype=float),
+                    plan.t + dist / cfg.motion.speed_mps,
+                    seq,
+                )
+        for pid in [p for p, v in self._peers.items() if now > v.t_arrival + cfg.plan_expiry_s]:
+            del self._peers[pid]
+
+    def forget_peer(self, pid: int) -> None:
+        """Drop a peer's plan (its liveliness token went away)."""
+        self._peers.pop(pid, None)
+
+    def _decide(self, k: int, horizon: float) -> np.ndarray:
+        X, y, own = self._data()
+        segs = (
+            np.array([[v.start, v.end] for _, v in sorted(self._peers.items())], dtype=float)
+            if self._peers
+            else np.empty((0, 2, 2))
+        )
+        state = DecisionState(
+            robot=self.cfg.robot,
+            n_robots=self.cfg.n_robots,
+            position=self.position.copy(),
+            X=X,
+            y=y,
+            own_mask=own,
+            peer_segments=segs,
+            horizon_s=horizon,
+            decision_index=k,
+            t=self.p.now(),
+        )
+        t_start = time.perf_counter()
+        decision = self.policy.decide(state)
+        self.stats.decision_ms.append((time.perf_counter() - t_start) * 1e3)
+        self.stats.decisions += 1
+        wp = np.asarray(decision.waypoint, dtype=float)
+        wp = self.cfg.arena.clip(wp)
+        reach = self.cfg.motion.speed_mps * horizon
+        step = wp - self.position
+        n = float(np.linalg.norm(step))
+        if n > reach:
+            wp = self.position + step * (reach / n)
+        return wp

@@ -1,0 +1,278 @@
+"""The simulator service: serves the signal field and referees the mission.
+
+- Serves ``sim/field``: ``FieldQuery{points} -> FieldReading{values}`` with measurement noise
+  drawn from ``keyed_rng(seed, "noise", robot, sample_index)``, so the noise of a sample does not
+  depend on the order of queries.
+- Referees from every robot's ``Leg`` (counted stream ``sim/leg``, delivered through the clock's
+  cut): computes in closed form the first time any leg comes within epsilon of the global source
+  and ends the mission then (``MissionEnd{reason: found}``), or at ``t_max`` (``timeout``).
+- Collects the metrics at the end: each robot's knowledge on a grid (mapping RMSE against the
+  truth) and its counters.
+
+It is a clock participant (id -1, priority 0): at equal virtual times it acts before any robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import msgpack
+import numpy as np
+
+from scenarios.fields import GaussianMixtureField
+from scenarios.schema import Scenario
+from transport import keys
+from transport.bus import Bus
+from transport.clock import MissionOver, Participant
+from transport.codec import Codec
+from transport.errors import DecodeError
+from transport.messages import (
+    FieldQuery,
+    FieldReading,
+    KnowledgeQuery,
+    KnowledgeReply,
+    Leg,
+    MissionEnd,
+)
+from transport.rng import keyed_rng
+
+__all__ = ["LEG_STREAM", "SIM_STREAMS", "Simulator", "first_hit_time"]
+
+log = logging.getLogger(__name__)
+
+LEG_STREAM = "sim/leg"
+END_STREAM = "sim/end"
+SIM_STREAMS = (LEG_STREAM,)
+MAX_REPORT_BYTES = 64 << 20
+
+
+def first_hit_time(
+    a: np.ndarray, b: np.ndarray, t0: float, t1: float, source: np.ndarray, eps: float
+) -> float | None:
+    """The first time in ``[t0, t1]`` a robot moving from ``a`` to ``b`` is within ``eps`` of
+    ``source``, or None.
+
+    Closed form: with ``p(u) = a + u (b - a)``, solve ``|p(u) - s|^2 = eps^2`` for the smaller
+    root ``u`` in [0, 1].
+    """
+    a = np.asarray(a, dtype=float)
+    d = np.asarray(b, dtype=float) - a
+    w = a - np.asarray(source, dtype=float)
+    c = float(w @ w) - eps * eps
+    if c <= 0.0:
+        return t0
+    A = float(d @ d)
+    if A == 0.0 or t1 <= t0:
+        return None
+    B = 2.0 * float(w @ d)
+    disc = B * B - 4.0 * A * c
+    if disc < 0.0:
+        return None
+    u = (-B - math.sqrt(disc)) / (2.0 * A)
+    if 0.0 <= u <= 1.0:
+        return t0 + u * (t1 - t0)
+    return None
+
+
+@dataclass
+class _Track:
+    legs: list[tuple[float, float, np.ndarray, np.ndarray]] = field(default_factory=list)
+    death_t: float | None = None
+
+
+class Simulator:
+    """Field server and referee of one mission.
+
+    Args:
+        scenario: the (validated) scenario; ground truth lives here.
+        run: run id.
+        bus: this process's bus.
+        participant: the simulator's clock participant (pid ``keys.SIM_ID``, streams
+            ``sim/leg``).
+        crashes: scheduled crash times by robot (the runner's ``--fault crash=``): legs are
+            truncated there for distance metrics.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        run: str,
+        bus: Bus,
+        participant: Participant,
+        crashes: dict[int, float] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.run_id = run
+        self.bus = bus
+        self.p = participant
+        self.field = GaussianMixtureField.from_scenario(scenario)
+        self.source, self.source_value = self.field.global_source()
+        self.codec = Codec(scenario.arena.bounds, compact=True)
+        self.seed = scenario.seed
+        self.noise_std = float(scenario.field.noise_std)
+        self.eps = float(scenario.mission.epsilon)
+        self.t_max = float(scenario.mission.t_max)
+        self.tracks: dict[int, _Track] = {}
+        self.crashes = dict(crashes or {})
+        self.t_hit = math.inf
+        self.hit_robot: int | None = None
+        self.end: MissionEnd | None = None
+        self.stats = {"field_queries": 0, "samples_served": 0, "malformed": 0, "legs": 0}
+
+    # -- the field ---------------------------------------------------------------------------
+
+    def serve(self) -> None:
+        """Declare the field queryable."""
+        self.bus.serve(keys.field(self.run_id), self._on_field)
+
+    def sense(self, robot: int, points: np.ndarray, first_index: int) -> np.ndarray:
+        """Noisy readings at ``points`` for ``robot``'s samples ``first_index, ...``."""
+        values = self.field.value(points)
+        if self.noise_std > 0.0:
+            noise = np.array(
+                [
+                    keyed_rng(self.seed, "noise", robot, first_index + i).standard_normal()
+                    for i in range(len(points))
+                ]
+            )
+            values = values + self.noise_std * noise
+        return values
+
+    async def _on_field(self, _key: str, payload: bytes) -> bytes:
+        q = self.codec.decode(payload, FieldQuery)
+        if isinstance(q, DecodeError):
+            self.stats["malformed"] += 1
+            raise ValueError(f"bad field query: {q.reason}")
+        self.stats["field_queries"] += 1
+        self.stats["samples_served"] += len(q.points)
+        values = self.sense(q.sender, np.asarray(q.points), q.first_sample_index)
+        reply = FieldReading(
+            run=self.run_id, sender=keys.SIM_ID, seq=q.seq, t=q.t, values=values, query_seq=q.seq
+        )
+        return self.codec.encode(reply)
+
+    # -- the referee -------------------------------------------------------------------------
+
+    def _ingest_legs(self) -> None:
+        for env in self.p.take(LEG_STREAM):
+            leg = self.codec.decode(env.payload, Leg)
+            if isinstance(leg, DecodeError) or leg.sender != env.sender or leg.sender < 0:
+                self.stats["malformed"] += 1
+                continue
+            self.stats["legs"] += 1
+            a, b = np.asarray(leg.start), np.asarray(leg.end)
+            track = self.tracks.setdefault(leg.sender, _Track())
+            track.legs.append((leg.t_start, leg.t_end, a, b))
+            t1 = leg.t_end
+            crash = self.crashes.get(leg.sender)
+            if crash is not None and crash < t1:
+                if crash <= leg.t_start:
+                    continue
+                # The robot dies mid-leg: only the part before the crash counts.
+                u = (crash - leg.t_start) / (leg.t_end - leg.t_start)
+                b = a + u * (b - a)
+                t1 = crash
+            hit = first_hit_time(a, b, leg.t_start, t1, self.source, self.eps)
+            if hit is not None and (hit, leg.sender) < (self.t_hit, self.hit_robot or 0):
+                self.t_hit, self.hit_robot = hit, leg.sender
+
+    def robot_lost(self, robot: int, t: float) -> None:
+        """Record that ``robot`` died at virtual time ``t`` (liveliness gone)."""
+        track = self.tracks.setdefault(robot, _Track())
+        if track.death_t is None:
+            track.death_t = t
+
+    async def run(self) -> MissionEnd:
+        """Referee until the mission ends; publishes and returns the MissionEnd."""
+        await self.p.start()
+        try:
+            while True:
+                due = min(self.t_hit, self.t_max)
+                await self.p.sleep_until(max(due, self.p.now()), wake_on=(LEG_STREAM,))
+                self._ingest_legs()
+                due = min(self.t_hit, self.t_max)
+                if self.p.now() >= due:
+                    break
+            found = self.t_hit <= self.t_max
+            t_end = self.t_hit if found else self.t_max
+            self.end = MissionEnd(
+                run=self.run_id,
+                sender=keys.SIM_ID,
+                seq=0,
+                t=t_end,
+                reason="found" if found else "timeout",
+                t_end=t_end,
+                robot=self.hit_robot if found else None,
+                source=tuple(self.source),
+            )
+            self.p.publish(END_STREAM, self.codec.encode(self.end))
+        except MissionOver:
+            pass
+        finally:
+            await self.p.finish()
+        return self.end
+
+    # -- metrics -----------------------------------------------------------------------------
+
+    def distance_m(self, robot: int, t_end: float) -> float:
+        """Distance ``robot`` travelled up to ``t_end`` (and its death or scheduled crash)."""
+        track = self.tracks.get(robot)
+        if track is None:
+            return 0.0
+        stop = min(
+            t_end,
+            track.death_t if track.death_t is not None else math.inf,
+            self.crashes.get(robot, math.inf),
+        )
+        total = 0.0
+        for t0, t1, a, b in track.legs:
+            if t0 >= stop:
+                break
+            full = float(np.linalg.norm(b - a))
+            if t1 <= stop or t1 <= t0:
+                total += full
+            else:
+                total += full * (stop - t0) / (t1 - t0)
+        return total
+
+    async def query_knowledge(self, robot: int, n: int = 100, timeout_s: float = 10.0):
+        """The robot's GP mean on an n x n grid, or None if it does not answer."""
+        q = KnowledgeQuery(
+            run=self.run_id,
+            sender=keys.SIM_ID,
+            seq=robot,
+            t=self.p.now(),
+            bounds=self.scenario.arena.bounds,
+            nx=n,
+            ny=n,
+        )
+        replies = await self.bus.query(
+            keys.knowledge(self.run_id, robot), self.codec.encode(q), timeout_s=timeout_s
+        )
+        for r in replies:
+            if r.ok:
+                k = self.codec.decode(r.payload, KnowledgeReply)
+                if not isinstance(k, DecodeError):
+                    return k
+        return None
+
+    async def query_report(self, robot: int, timeout_s: float = 10.0) -> dict | None:
+        """The robot's end-of-mission counters, or None if it does not answer."""
+        replies = await self.bus.query(keys.report(self.run_id, robot), b"", timeout_s=timeout_s)
+        for r in replies:
+            if r.ok and len(r.payload) <= MAX_REPORT_BYTES:
+                try:
+                    data = msgpack.unpackb(r.payload, strict_map_key=False)
+                except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError):
+                    continue
+                if isinstance(data, dict):
+                    return data
+        return None
+
+    def mapping_rmse(self, reply: KnowledgeReply) -> float:
+        """RMSE of a robot's GP mean against the noise-free field on the reply's grid."""
+        ny, nx = reply.mean.shape
+        g = self.field.grid(nx, ny)
+        return float(np.sqrt(np.mean((np.asarray(reply.mean) - g.values) ** 2)))

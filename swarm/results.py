@@ -1,0 +1,155 @@
+"""The mission result: one flat, JSON-ready record per mission.
+
+Same seed, same scenario, same options give the same result field for field, except the
+wall-time fields listed in ``WALL_TIME_FIELDS``, whatever the number of processes.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from swarm.mission import MissionOutcome
+from transport.codec import Codec, bytes_per_observation
+
+__all__ = ["WALL_TIME_FIELDS", "MissionResult", "assemble_result", "package_version"]
+
+WALL_TIME_FIELDS = frozenset(
+    {"wall_time_s", "startup_s", "decision_ms_p50", "decision_ms_p95", "events_per_s"}
+)
+
+
+def package_version() -> str:
+    try:
+        return version("bayes-swarm-zenoh")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0+unknown"
+
+
+class MissionResult(BaseModel):
+    """The result JSON of ``swarm run --json`` (documented in docs/results.md)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    scenario: str
+    policy: str
+    robots: int
+    alpha: float
+    seed: int
+    clock: str
+    processes: int
+    success: bool
+    reason: str
+    completion_time_s: float | None
+    found_by: int | None
+    t_end_s: float
+    t_max_s: float
+    source: tuple[float, float]
+    mapping_rmse: float | None
+    mapping_rmse_per_robot: list[float | None]
+    decisions_per_robot: float
+    decisions: list[int]
+    distance_m: float
+    distance_per_robot_m: list[float]
+    messages_sent: int
+    messages_received: int
+    messages_delivered: int
+    messages_dropped: int
+    dropped_by_cause: dict[str, int]
+    messages_malformed: int
+    bytes_sent: int
+    observations_sent: int
+    bytes_per_observation: float
+    bytes_per_observation_codec: float
+    aoi_mean_s: float | None
+    aoi_max_s: float | None
+    lost_robots: list[int]
+    faults: dict[str, Any]
+    clock_events: int
+    decision_ms_p50: float | None
+    decision_ms_p95: float | None
+    events_per_s: float | None
+    startup_s: float
+    wall_time_s: float
+    version: str
+
+    def comparable(self) -> dict[str, Any]:
+        """The fields that must repeat exactly for a seeded mission (wall times removed)."""
+        return {k: v for k, v in self.model_dump().items() if k not in WALL_TIME_FIELDS}
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+def assemble_result(out: MissionOutcome, processes: int = 0) -> MissionResult:
+    """Build the result record from a mission outcome."""
+    spec, s, sim = out.spec, out.spec.scenario, out.simulator
+    n = s.robots.count
+    end = out.end
+    t_end = float(end.t_end) if end is not None else float(s.mission.t_max)
+    reps = [out.reports.get(i, {}) for i in range(n)]
+    rmse = [sim.mapping_rmse(out.knowledge[i]) if i in out.knowledge else None for i in range(n)]
+    known = [r for r in rmse if r is not None]
+    dropped: dict[str, int] = {}
+    for r in reps:
+        for cause, c in r.get("dropped", {}).items():
+            dropped[cause] = dropped.get(cause, 0) + int(c)
+    decision_ms = [ms for r in reps for ms in r.get("decision_ms", [])]
+    delivered = sum(int(r.get("delivered", 0)) for r in reps)
+    aoi_sum = sum(float(r.get("aoi_sum_s", 0.0)) for r in reps)
+    bytes_sent = sum(int(r.get("radio_bytes_sent", 0)) for r in reps)
+    obs_sent = sum(int(r.get("observations_sent", 0)) for r in reps)
+    codec = Codec(s.arena.bounds, compact=True)
+    ev_s = out.coordinator.get("events_per_s")
+    return MissionResult(
+        scenario=s.name,
+        policy=s.policy.name,
+        robots=n,
+        alpha=float(s.policy.alpha),
+        seed=int(s.seed),
+        clock=spec.clock,
+        processes=int(processes),
+        success=end is not None and end.reason == "found",
+        reason=end.reason if end is not None else "aborted",
+        completion_time_s=t_end if end is not None and end.reason == "found" else None,
+        found_by=end.robot if end is not None else None,
+        t_end_s=t_end,
+        t_max_s=float(s.mission.t_max),
+        source=(float(sim.source[0]), float(sim.source[1])),
+        mapping_rmse=float(np.mean(known)) if known else None,
+        mapping_rmse_per_robot=rmse,
+        decisions_per_robot=float(np.mean([int(r.get("decisions", 0)) for r in reps])),
+        decisions=[int(r.get("decisions", 0)) for r in reps],
+        distance_m=float(sum(sim.distance_m(i, t_end) for i in range(n))),
+        distance_per_robot_m=[float(sim.distance_m(i, t_end)) for i in range(n)],
+        messages_sent=sum(int(r.get("radio_sent", 0)) for r in reps),
+        messages_received=sum(
+            int(r.get("delivered", 0)) + sum(r.get("dropped", {}).values()) for r in reps
+        ),
+        messages_delivered=delivered,
+        messages_dropped=sum(dropped.values()),
+        dropped_by_cause=dict(sorted(dropped.items())),
+        messages_malformed=sum(int(r.get("malformed", 0)) for r in reps),
+        bytes_sent=bytes_sent,
+        observations_sent=obs_sent,
+        bytes_per_observation=bytes_sent / obs_sent if obs_sent else 0.0,
+        bytes_per_observation_codec=bytes_per_observation(codec),
+        aoi_mean_s=aoi_sum / delivered if delivered else None,
+        aoi_max_s=max((float(r.get("aoi_max_s", 0.0)) for r in reps), default=None)
+        if delivered
+        else None,
+        lost_robots=list(out.lost_robots),
+        faults=spec.faults.model_dump(mode="json", exclude_defaults=True),
+        clock_events=int(out.coordinator.get("events", 0)),
+        decision_ms_p50=_finite_or_none(np.percentile(decision_ms, 50)) if decision_ms else None,
+        decision_ms_p95=_finite_or_none(np.percentile(decision_ms, 95)) if decision_ms else None,
+        events_per_s=_finite_or_none(ev_s) if ev_s is not None else None,
+        startup_s=float(out.startup_s),
+        wall_time_s=float(out.wall_time_s),
+        version=package_version(),
+    )

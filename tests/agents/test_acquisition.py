@@ -1,0 +1,134 @@
+"""The acquisition (Eqs. 8-13) against brute force: dense quadrature, dense grids."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from agents.brain.acquisition import (
+    _ray_gain,
+    expected_source,
+    maximize_acquisition,
+    path_gain,
+    pseudo_inputs,
+    ray_lengths,
+    source_term,
+)
+from agents.brain.gp import GaussianProcess
+from agents.brain.policy import ArenaSpec
+
+ARENA = ArenaSpec(((0.0, 2.4), (0.0, 2.4)))
+
+
+def _field(X):
+    # case 2 (inline: agents never import scenarios)
+    X = np.atleast_2d(X)
+    return np.exp(-((X - [1.9, 2.3]) ** 2).sum(1) / (2 * 1.224744871391589**2)) + 0.5 * np.exp(
+        -((X - [1.5, 0.5]) ** 2).sum(1) / (2 * 0.25)
+    )
+
+
+@pytest.fixture(scope="module")
+def gp():
+    rng = np.random.default_rng(0)
+    X = rng.uniform(0.0, 2.4, size=(80, 2))
+    return GaussianProcess(0.6, 1.0, 1e-4, length_scale_bounds=(0.2, 7.0)).fit(X, _field(X))
+
+
+def test_source_term():
+    assert source_term(np.array([1.0, 2.0]), np.array([1.0, 2.0])) == 1.0
+    assert source_term(np.array([[0.0, 0.0]]), np.array([3.0, 4.0]))[0] == pytest.approx(1 / 26)
+
+
+def test_ray_lengths_reach_the_boundary():
+    dirs = np.array([[1.0, 0.0], [0.0, -1.0], [math.sqrt(0.5), math.sqrt(0.5)]])
+    lengths = ray_lengths(np.array([0.4, 1.0]), dirs, ARENA)
+    np.testing.assert_allclose(lengths, [2.0, 1.0, 1.4 * math.sqrt(2)])
+
+
+def test_path_gain_converges_to_dense_quadrature(gp):
+    vm = gp.with_pseudo_inputs(np.array([[1.0, 1.0], [1.1, 1.0]]))
+    start = np.array([0.3, 0.4])
+    ends = np.array([[1.3, 0.4], [0.3, 1.4], [1.0, 1.1], [0.5, 0.45]])
+    dense = path_gain(vm, start, ends, n_nodes=2001)
+    # the dense rule itself has converged (trapezoid error ∝ h²)
+    np.testing.assert_allclose(path_gain(vm, start, ends, n_nodes=4001), dense, atol=1e-7)
+    # the default 17-node rule: error well below the differences that matter (~1e-2)
+    np.testing.assert_allclose(path_gain(vm, start, ends), dense, atol=2e-3)
+    assert np.all((dense >= 0) & (dense <= 1))
+
+
+def test_ray_gain_cumulative_trapezoid_matches_dense(gp):
+    vm = gp.with_pseudo_inputs(None)
+    start = np.array([1.0, 1.0])
+    ang = np.linspace(0, 2 * math.pi, 9, endpoint=False)
+    dirs = np.stack([np.cos(ang), np.sin(ang)], 1)
+    lengths = np.minimum(ray_lengths(start, dirs, ARENA), 1.0)
+    pts, g = _ray_gain(vm, start, dirs, lengths, 12)
+    dense = path_gain(vm, start, pts.reshape(-1, 2), n_nodes=2001).reshape(g.shape)
+    np.testing.assert_allclose(g, dense, atol=3e-3)
+
+
+def test_expected_source_matches_dense_grid_argmax(gp):
+    xs = np.linspace(0.0, 2.4, 481)  # 5 mm grid
+    M = gp.predict_mean_grid(xs, xs)
+    i, j = np.unravel_index(int(np.argmax(M)), M.shape)
+    x_star, mu_star = expected_source(gp, ARENA)
+    assert mu_star >= M[i, j] - 1e-12
+    assert np.linalg.norm(x_star - [xs[i], xs[j]]) <= 0.005 * math.sqrt(2) + 1e-9
+    assert mu_star == pytest.approx(gp.predict(x_star)[0], rel=1e-12)
+
+
+def test_pseudo_inputs_at_sample_spacing():
+    P = pseudo_inputs(np.array([[[0.0, 0.0], [1.0, 0.0]], [[1.0, 1.0], [1.0, 1.25]]]), 0.1)
+    assert P.shape == (10 + 3, 2)
+    np.testing.assert_allclose(P[:10, 0], np.arange(1, 11) / 10)
+    np.testing.assert_allclose(P[10:, 1], [1.1, 1.2, 1.25])
+    assert pseudo_inputs(np.zeros((0, 2, 2)), 0.1).shape == (0, 2)
+
+
+def test_goes_to_x_star_when_it_is_within_reach(gp):
+    vm = gp.with_pseudo_inputs(None)
+    pos, star = np.array([1.0, 1.0]), np.array([1.3, 1.4])
+    res = maximize_acquisition(vm, star, pos, 1.0, ARENA, alpha=1.0, min_step_m=0.1)
+    np.testing.assert_allclose(res.waypoint, star, atol=1e-12)
+    assert res.h == pytest.approx(1.0)
+
+
+def test_exploratory_step_when_the_best_step_is_too_short(gp):
+    vm = gp.with_pseudo_inputs(None)
+    pos = np.array([1.0, 1.0])
+    res = maximize_acquisition(vm, pos.copy(), pos, 1.0, ARENA, alpha=1.0, min_step_m=0.1)
+    assert res.exploratory
+    assert np.linalg.norm(res.waypoint - pos) == pytest.approx(1.0)
+
+
+states = st.tuples(
+    st.floats(-0.5, 2.9),
+    st.floats(-0.5, 2.9),
+    st.floats(0.0, 1.0),
+    st.floats(0.01, 3.0),
+    st.floats(0.0, 1.0),
+    st.floats(0.0, 2.4),
+    st.floats(0.0, 2.4),
+)
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(states)
+def test_waypoint_inside_disc_and_arena(gp, s):
+    px, py, alpha, reach, phase, sx, sy = s
+    pos = ARENA.clip(np.array([px, py]))
+    vm = gp.with_pseudo_inputs(np.array([[1.2, 1.2], [1.3, 1.2]]))
+    res = maximize_acquisition(
+        vm, np.array([sx, sy]), pos, reach, ARENA, alpha=alpha, min_step_m=0.1, phase=phase
+    )
+    assert np.linalg.norm(res.waypoint - pos) <= reach + 1e-9
+    assert ARENA.contains(res.waypoint, tol=0.0).all()
+    assert np.isfinite(res.value)

@@ -1,0 +1,334 @@
+"""The clocks: WallClock, and the virtual clock against a single-threaded reference heap."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import signal
+import time
+
+import pytest
+
+from tests.transport import _procs
+from tests.transport._procs import SPAWN, get_msg, reference, sleeper
+from transport import keys
+from transport.bus import Bus, BusConfig
+from transport.clock import ClockHost, Envelope, MissionOver, WallClock, frame, unframe
+from transport.errors import ClockError
+from transport.vclock import Schedule, VirtualCoordinator
+
+SEED, N_WAKES = 7, 25
+
+
+async def _run_local(bus, run_id, pids, seed=SEED, n=N_WAKES):
+    coord = VirtualCoordinator(bus, run_id, set(pids), record=True)
+    host = ClockHost(bus, run_id)
+    takes: dict = {}
+    tasks = [asyncio.ensure_future(sleeper(host, p, seed, n, takes)) for p in pids]
+    stats = await asyncio.wait_for(coord.run(), 30)
+    await asyncio.gather(*tasks)
+    await host.close()
+    await coord.close()
+    return stats, coord.log, takes
+
+
+# -- WallClock ------------------------------------------------------------------------------
+
+
+def test_wallclock_starts_near_zero_and_is_scaled():
+    c = WallClock(speed=100.0)
+    assert 0.0 <= c.now() < 1.0  # not time.time(): mixing in raw wall time breaks loudly
+    with pytest.raises(ValueError, match="'speed' must be a finite number > 0"):
+        WallClock(speed=0)
+
+
+async def test_wallclock_sleep_until():
+    c = WallClock(speed=50.0)
+    t = c.now() + 1.0  # 1 mission second = 20 ms
+    await asyncio.wait_for(c.sleep_until(t), 2)
+    assert c.now() >= t
+    with pytest.raises(ClockError, match="time can't go backwards"):
+        await c.sleep_until(c.now() - 1.0)
+
+
+# -- framing --------------------------------------------------------------------------------
+
+
+def test_frame_round_trip_and_malformed():
+    assert unframe(frame(3, 9, 1.5, b"abc")) == Envelope(3, 9, 1.5, b"abc")
+    assert unframe(frame(-1, 0, 0.0, b"")) == Envelope(-1, 0, 0.0, b"")
+    assert unframe(b"short") is None
+    assert unframe(b"XXXX" + frame(1, 1, 1.0, b"")[4:]) is None
+    assert unframe(frame(1, 1, math.nan, b"")) is None
+
+
+# -- the pure schedule ----------------------------------------------------------------------
+
+
+def test_schedule_waits_for_roster_then_orders_ties_by_priority_then_pid():
+    s = Schedule({1, 2, 3})
+    s.on_report("h", 1, 0, 5.0, (), {}, False, 1)
+    s.on_report("h", 2, 0, 5.0, (), {}, False, 0)
+    for p in (1, 2):
+        s.on_alive(p, True)
+    assert s.next() is None  # 3 has not reported
+    s.on_alive(3, True)
+    s.on_report("h", 3, 0, 5.0, (), {}, False, 1)
+    rel = s.next()
+    assert (rel.pid, rel.t, rel.step) == (2, 5.0, 1)
+    assert s.next() is None  # one outstanding at a time
+    s.on_report("h", 2, 0, 5.0, (), {}, False, 0)  # stale: still step 0
+    assert s.next() is None
+    s.on_report("h", 2, 1, 6.0, (), {"radio": 1}, False, 0)
+    rel = s.next()
+    assert (rel.pid, rel.t, rel.cut) == (1, 5.0, {"radio": {2: 1}})
+
+
+def test_schedule_death_frees_the_clock_and_freezes_counts():
+    s = Schedule({1, 2})
+    for p in (1, 2):
+        s.on_alive(p, True)
+        s.on_report("h", p, 0, 1.0, (), {}, False, 0)
+    rel = s.next()
+    assert rel.pid == 1
+    s.on_alive(1, False)  # died while running
+    rel = s.next()
+    assert (rel.pid, rel.cut) == (2, {})
+    s.on_report("h", 1, 1, 2.0, (), {"radio": 3}, False, 0)  # a dead sender's late report
+    s.on_report("h", 2, 1, 2.0, (), {}, True, 0)
+    assert s.next() == "finished"
+
+
+def test_schedule_wake_on_is_due_now():
+    s = Schedule({-1, 0})
+    s.on_alive(-1, True)
+    s.on_alive(0, True)
+    s.on_report("h", -1, 0, 1e9, ("leg",), {}, False, 0)
+    s.on_report("h", 0, 0, 3.0, (), {}, False, 1)
+    assert s.next().pid == 0
+    s.on_report("h", 0, 1, 4.0, (), {"leg": 1}, False, 1)
+    rel = s.next()
+    assert (rel.pid, rel.t) == (-1, 3.0)
+    s.on_report("h", -1, 1, 1e9, ("leg",), {}, False, 0)
+    assert (s.next().pid, s.t) == (0, 4.0)
+
+
+# -- one process ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [1, 4, 10])
+async def test_virtual_trace_equals_reference_heap(bus, run_id, n):
+    pids = list(range(n))
+    stats, log, takes = await _run_local(bus, run_id, pids)
+    ref_releases, ref_takes = reference(pids, SEED, N_WAKES)
+    assert log == ref_releases
+    assert takes == ref_takes  # (2): each take holds exactly the messages sent before it
+    assert stats["reason"] == "finished" and stats["events"] == n * N_WAKES
+
+
+async def test_same_seed_same_trace_different_seed_different(bus, run_id):
+    pids = list(range(5))
+    _, log1, _ = await _run_local(bus, run_id + "a", pids, seed=1)
+    _, log2, _ = await _run_local(bus, run_id + "b", pids, seed=1)
+    _, log3, _ = await _run_local(bus, run_id + "c", pids, seed=2)
+    assert log1 == log2
+    assert log1 != log3
+
+
+async def test_sleep_until_in_the_past_raises(bus, run_id):
+    coord = VirtualCoordinator(bus, run_id, {0})
+    host = ClockHost(bus, run_id)
+    seen = []
+
+    async def robot():
+        async with host.participant(0) as p:
+            await p.sleep_until(2.0)
+            with pytest.raises(ClockError, match="time can't go backwards"):
+                await p.sleep_until(1.0)
+            seen.append(p.now())
+
+    task = asyncio.ensure_future(robot())
+    stats = await asyncio.wait_for(coord.run(), 10)
+    await task
+    assert seen == [2.0] and stats["reason"] == "finished"
+    await host.close()
+
+
+async def test_wake_on_sees_each_message_at_its_send_time(bus, run_id):
+    robots = [0, 1, 2]
+    coord = VirtualCoordinator(bus, run_id, {keys.SIM_ID, *robots}, record=True)
+    host = ClockHost(bus, run_id)
+    trace = []
+
+    async def referee():
+        async with host.participant(keys.SIM_ID, priority=0, streams=("leg",)) as p:
+            while p.now() < 1e9:
+                await p.sleep_until(1e9, wake_on=("leg",))
+                for e in p.take("leg"):
+                    trace.append(("ref", p.now(), e.sender, e.seq, e.t_send))
+
+    async def robot(pid):
+        async with host.participant(pid, priority=1, streams=()) as p:
+            for i, t in enumerate(_procs.wake_times(SEED, pid, 10)):
+                await p.sleep_until(t)
+                trace.append(("robot", t, pid, i, t))
+                p.publish("leg", b"leg")
+
+    tasks = [asyncio.ensure_future(referee())] + [asyncio.ensure_future(robot(r)) for r in robots]
+    stats = await asyncio.wait_for(coord.run(), 20)
+    await asyncio.gather(*tasks)
+    await host.close()
+    robot_events = [x for x in trace if x[0] == "robot"]
+    expected = []
+    for ev in robot_events:  # the referee runs right after each sender, at the same instant
+        expected += [ev, ("ref", ev[1], ev[2], ev[3], ev[1])]
+    assert trace == expected
+    assert stats["t"] == 1e9
+
+
+async def test_mission_over_releases_pending_sleeps(bus, run_id):
+    coord = VirtualCoordinator(bus, run_id, {0, 1})
+    host = ClockHost(bus, run_id)
+    out = []
+
+    async def robot(pid):
+        async with host.participant(pid) as p:
+            while True:
+                await p.sleep_until(p.now() + 1.0)
+                if pid == 0 and p.now() >= 5.0:
+                    coord.stop("enough")
+                    out.append(p.now())
+
+    tasks = [asyncio.ensure_future(robot(p)) for p in (0, 1)]
+    stats = await asyncio.wait_for(coord.run(), 10)
+    await asyncio.wait_for(asyncio.gather(*tasks), 5)  # MissionOver ends the `async with`
+    assert stats["reason"] == "enough" and out == [5.0]
+    assert host.ended.done()
+    await host.close()
+
+
+async def test_wall_mode_same_api(bus, run_id):
+    host = ClockHost(bus, run_id, mode="wall", speed=100.0)
+    got = []
+
+    async def listener():
+        async with host.participant(1, streams=("radio",)) as p:
+            await p.sleep_until(1000.0, wake_on=("radio",))  # woken by the message
+            got.extend((e.sender, e.seq, e.payload) for e in p.take("radio"))
+            assert p.now() < 1000.0
+
+    async def talker():
+        async with host.participant(2, streams=("radio",)) as p:
+            await p.sleep_until(p.now() + 1.0)  # 10 ms
+            p.publish("radio", b"hi")
+
+    await asyncio.wait_for(asyncio.gather(listener(), talker()), 5)
+    assert got == [(2, 0, b"hi")]
+    with pytest.raises(MissionOver):
+        host.end_mission("done")
+        async with host.participant(3) as p:
+            await p.sleep_until(p.now() + 1)
+            raise AssertionError("not reached")
+        raise MissionOver("suppressed by async with, re-raised for the assertion")
+    await host.close()
+
+
+async def test_malformed_and_duplicate_frames_are_counted(hub, run_id):
+    host = ClockHost(hub, run_id, mode="wall", speed=1.0)
+    p = host.participant(1, streams=("radio",))
+    await p.start()
+    # the host ignores its own session's puts (it delivers those directly): inject from another
+    async with await Bus.open(BusConfig.client(hub.locators)) as other:
+        pub = other.publisher(keys.stream(run_id, "radio", 2))
+        for _ in range(2):
+            await asyncio.sleep(0.05)
+            pub.put(frame(2, 0, 0.0, b"a"))  # the second one is a duplicate
+        other.put(keys.stream(run_id, "radio", 3), b"garbage")
+        other.put(keys.stream(run_id, "radio", 4), frame(5, 0, 0.0, b"wrong sender"))
+        await asyncio.sleep(0.05)
+    for _ in range(100):
+        await asyncio.sleep(0.01)
+        if host.stats["malformed"] == 2 and host.stats["duplicates"] == 1:
+            break
+    assert (host.stats["malformed"], host.stats["duplicates"]) == (2, 1)
+    assert [e.payload for e in p.take("radio")] == [b"a"]
+    await host.close()
+
+
+# -- across processes -----------------------------------------------------------------------
+
+
+def _spawn_workers(locator, run_id, groups, n, stall=None):
+    q = SPAWN.Queue()
+    procs = []
+    for i, pids in enumerate(groups):
+        stall_at = stall[1] if stall is not None and stall[0] == i else None
+        pr = SPAWN.Process(
+            target=_procs.clock_child, args=(locator, run_id, pids, SEED, n, q, stall_at)
+        )
+        pr.start()
+        procs.append(pr)
+    return q, procs
+
+
+async def _gather(q, count, timeout_s=30):
+    loop = asyncio.get_running_loop()
+    takes = {}
+    for _ in range(count):
+        takes.update(await loop.run_in_executor(None, get_msg, q, "takes", timeout_s))
+    return takes
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("placement", ["blocks", "round-robin"])
+async def test_virtual_trace_across_three_processes(hub, run_id, placement):
+    n = 9
+    pids = list(range(n))
+    groups = (
+        [pids[i::3] for i in range(3)]
+        if placement == "round-robin"
+        else [pids[0:3], pids[3:6], pids[6:9]]
+    )
+    q, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES)
+    try:
+        coord = VirtualCoordinator(hub, run_id, set(pids), record=True)
+        stats = await asyncio.wait_for(coord.run(), 60)
+        takes = await _gather(q, 3)
+    finally:
+        for pr in procs:
+            pr.join(15)
+    ref_releases, ref_takes = reference(pids, SEED, N_WAKES)
+    assert coord.log == ref_releases
+    assert takes == ref_takes
+    # identical to the one-process run
+    async with await Bus.open() as b:
+        _, log1, takes1 = await _run_local(b, run_id + "local", pids)
+    assert log1 == coord.log and takes1 == takes
+    assert [pr.exitcode for pr in procs] == [0, 0, 0]
+    assert stats["reason"] == "finished"
+    await coord.close()
+
+
+@pytest.mark.timeout(90)
+async def test_sigkill_of_a_worker_mid_run(hub, run_id):
+    pids = list(range(6))
+    groups = [[0, 1], [2, 3], [4, 5]]
+    q, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES, stall=(1, 5))
+    t0 = time.monotonic()
+    try:
+        coord = VirtualCoordinator(hub, run_id, set(pids), record=True)
+        run = asyncio.ensure_future(coord.run())
+        loop = asyncio.get_running_loop()
+        victim = await loop.run_in_executor(None, get_msg, q, "stall", 30)
+        os.kill(victim, signal.SIGKILL)
+        stats = await asyncio.wait_for(run, 30)
+        takes = await _gather(q, 2)
+    finally:
+        for pr in procs:
+            pr.join(15)
+    assert stats["dead"] == [2, 3] and stats["finished"] == [0, 1, 4, 5]
+    assert {p: len(v) for p, v in takes.items()} == dict.fromkeys([0, 1, 4, 5], N_WAKES)
+    assert procs[1].exitcode == -signal.SIGKILL and procs[0].exitcode == procs[2].exitcode == 0
+    assert time.monotonic() - t0 < 45
+    await coord.close()

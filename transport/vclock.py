@@ -1,0 +1,303 @@
+"""The virtual-clock coordinator: decides who runs next and at which virtual time.
+
+Exactly one participant runs at a time. The pure core (:class:`Schedule`) keeps, per rostered
+participant, what its last report said (blocked step, wake time, ``wake_on`` streams, sent
+counts, done) and picks the next release; :class:`VirtualCoordinator` wires it to the bus.
+
+Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
+
+- ``rep/<host>``  host -> coordinator: ``{h, r: [[pid, step, wake, wake_on, sent, done, prio]]}``
+  sent whenever a participant blocks or finishes (and again on ``sync``).
+- ``ctl/<host>``  coordinator -> host: release ``{pid, t, step, cut}``, ``cut`` being the
+  global sent counts ``{stream: {sender: n}}``.
+- ``ctl/all``     coordinator -> every host: ``{sync: 1}`` (repeat your reports).
+- ``end``         coordinator -> every host: ``{t, reason}``.
+- ``coord``       the coordinator's liveliness token (its loss ends the mission for hosts).
+- ``alive/<pid>`` (outside ``clock/``) the participants' tokens.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import msgpack
+
+from transport import keys
+from transport.bus import Bus
+
+__all__ = ["Release", "Schedule", "VirtualCoordinator"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(slots=True)
+class _State:
+    host: str | None = None
+    priority: int = 0
+    step: int = -1  # last reported step (-1: no report yet)
+    released: int = 0  # step of the last release sent
+    wake: float = math.inf
+    wake_on: tuple[str, ...] = ()
+    sent: dict[str, int] = field(default_factory=dict)
+    seen: dict[str, int] = field(default_factory=dict)  # others' totals at its last release
+    done: bool = False
+    alive: bool = False
+    dead: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Release:
+    pid: int
+    host: str
+    t: float
+    step: int
+    cut: dict[str, dict[int, int]]
+
+
+class Schedule:
+    """The coordinator's decisions, without I/O (feed it reports and deaths, ask ``next``)."""
+
+    def __init__(self, roster: set[int], record: bool = False) -> None:
+        self.log: list[tuple[float, int]] | None = [] if record else None
+        self.roster = frozenset(int(p) for p in roster)
+        self.p: dict[int, _State] = {pid: _State() for pid in self.roster}
+        self.t = 0.0
+        self.started = False
+        self.outstanding: int | None = None
+        self.totals: dict[str, int] = {}
+        self.events = 0
+
+    def on_report(self, host: str, pid: int, step: int, wake: float, wake_on, sent, done, prio):
+        s = self.p.get(pid)
+        if s is None or s.dead or step < s.step:
+            return  # not rostered, dead (frozen), or stale
+        s.host, s.priority, s.step = host, int(prio), int(step)
+        s.wake, s.wake_on = float(wake), tuple(wake_on)
+        for stream, n in sent.items():
+            old = s.sent.get(stream, 0)
+            if n > old:
+                s.sent[stream] = n
+                self.totals[stream] = self.totals.get(stream, 0) + n - old
+        s.done = s.done or bool(done)
+        if self.outstanding == pid and s.step >= s.released:
+            self.outstanding = None
+
+    def on_alive(self, pid: int, alive: bool) -> None:
+        s = self.p.get(pid)
+        if s is None:
+            return
+        if alive:
+            s.alive = True
+        elif not s.done and not s.dead:
+            s.dead = True  # sent counts stay frozen at its last report
+            if self.outstanding == pid:
+                self.outstanding = None
+
+    def ready(self) -> bool:
+        if not self.started:
+            self.started = all((s.alive and s.step >= 0) or s.dead for s in self.p.values())
+        return self.started
+
+    def _due(self, pid: int, s: _State) -> tuple[float, int, int]:
+        for stream in s.wake_on:
+            if self.totals.get(stream, 0) - s.sent.get(stream, 0) > s.seen.get(stream, 0):
+                return (self.t, s.priority, pid)
+        return (s.wake, s.priority, pid)
+
+    def next(self) -> Release | str | None:
+        """The next release, or an end reason (``"finished"``, ``"idle"``), or None (wait)."""
+        if not self.ready() or self.outstanding is not None:
+            return None
+        best = None
+        for pid, s in self.p.items():
+            if s.dead or s.done:
+                continue
+            key = self._due(pid, s)
+            if best is None or key < best:
+                best = key
+        if best is None:
+            return "finished"
+        t, _, pid = best
+        if t == math.inf:
+            return "idle"
+        s = self.p[pid]
+        self.t = max(self.t, t)
+        s.released = s.step + 1
+        s.seen = {k: v - s.sent.get(k, 0) for k, v in self.totals.items()}
+        self.outstanding = pid
+        self.events += 1
+        if self.log is not None:
+            self.log.append((self.t, pid))
+        cut: dict[str, dict[int, int]] = {}
+        for q, qs in self.p.items():
+            for stream, n in qs.sent.items():
+                if n:
+                    cut.setdefault(stream, {})[q] = n
+        return Release(pid, s.host, self.t, s.released, cut)
+
+
+class VirtualCoordinator:
+    """Runs the virtual clock of one mission over the bus.
+
+    Args:
+        bus: the coordinator's bus (typically the hub's, next to the simulator).
+        run: the run id.
+        roster: the participant ids to wait for; others are ignored (no late joiners).
+        resend_s: after this long without progress, repeat the last release / ask for reports.
+        record: keep the release trace ``[(t, pid), ...]`` in :attr:`log`.
+
+    Attributes:
+        ended: a future resolved with the stats dict when the mission ends.
+    """
+
+    def __init__(
+        self, bus: Bus, run: str, roster: set[int], *, resend_s: float = 0.5, record: bool = False
+    ) -> None:
+        self.bus = bus
+        self.run_id = keys.validate_run_id(run)
+        self.schedule = Schedule(set(roster), record)
+        self.resend_s = resend_s
+        self.ended: asyncio.Future = asyncio.get_running_loop().create_future()
+        self._ctl: dict[str, object] = {}
+        self._last: Release | None = None
+        self._last_sent = 0.0
+        self._owned: list = []
+        self._t0 = 0.0
+        self._t_start: float | None = None
+        self._running = False
+
+    async def run(self) -> dict:
+        """Coordinate until the end; returns ``{events, t, reason, wall_s, ...}``."""
+        if self._running:
+            raise RuntimeError("VirtualCoordinator.run() called twice")
+        self._running = True
+        bus, run = self.bus, self.run_id
+        self._t0 = time.perf_counter()
+        self._all = bus.publisher(keys.clock(run, "ctl", "all"), reliable=True, block=True)
+        self._end_pub = bus.publisher(keys.clock(run, "end"), reliable=True, block=True)
+        self._owned += [
+            self._all,
+            self._end_pub,
+            bus.subscribe_callback(keys.clock(run, "rep", "*"), self._on_report),
+            bus.watch_liveliness(keys.alive_all(run), self._on_alive),
+        ]
+        self._token = bus.declare_token(keys.clock(run, "coord"))
+        self._all.put(msgpack.packb({"sync": 1}))
+        ticker = asyncio.ensure_future(self._tick())
+        try:
+            return await asyncio.shield(self.ended)
+        finally:
+            ticker.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await ticker
+            for obj in self._owned:
+                obj.close()
+            self._owned.clear()
+
+    @property
+    def log(self) -> list[tuple[float, int]] | None:
+        """The release trace (with ``record=True``)."""
+        return self.schedule.log
+
+    def stop(self, reason: str = "stopped") -> None:
+        """End the mission now."""
+        self._finish(reason)
+
+    async def close(self) -> None:
+        """Withdraw the coordinator's token (after ``ended``)."""
+        tok = getattr(self, "_token", None)
+        if tok is not None:
+            tok.close()
+            self._token = None
+
+    # -- events -----------------------------------------------------------------------------
+
+    def _on_report(self, key: str, data: bytes) -> None:
+        if self.ended.done():
+            return
+        try:
+            msg = msgpack.unpackb(data, strict_map_key=False)
+            host = str(msg["h"])
+            for row in msg["r"]:
+                self.schedule.on_report(host, *row)
+        except Exception:
+            log.exception("coordinator: malformed report on %s", key)
+            return
+        self._advance()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        if self.ended.done():
+            return  # DELETEs after the end are normal exits
+        try:
+            pid = keys.parse_participant(key.rsplit("/", 1)[-1])
+        except ValueError:
+            return
+        if not alive and pid in self.schedule.p and not self.schedule.p[pid].done:
+            log.warning("coordinator: participant %d is gone (liveliness token lost)", pid)
+        self.schedule.on_alive(pid, alive)
+        self._advance()
+
+    def _advance(self) -> None:
+        if self.ended.done():
+            return
+        nxt = self.schedule.next()
+        if nxt is None:
+            return
+        if isinstance(nxt, str):
+            self._finish(nxt)
+            return
+        if self._t_start is None:
+            self._t_start = time.perf_counter()
+        self._send(nxt)
+
+    def _send(self, rel: Release) -> None:
+        pub = self._ctl.get(rel.host)
+        if pub is None:
+            pub = self.bus.publisher(
+                keys.clock(self.run_id, "ctl", rel.host), reliable=True, block=True
+            )
+            self._ctl[rel.host] = pub
+            self._owned.append(pub)
+        self._last = rel
+        self._last_sent = time.perf_counter()
+        pub.put(msgpack.packb({"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut}))
+
+    async def _tick(self) -> None:
+        while not self.ended.done():
+            await asyncio.sleep(self.resend_s / 2)
+            sch = self.schedule
+            if not sch.started:
+                self._all.put(msgpack.packb({"sync": 1}))
+            elif (
+                sch.outstanding is not None
+                and self._last is not None
+                and self._last.pid == sch.outstanding
+                and time.perf_counter() - self._last_sent > self.resend_s
+            ):
+                self._send(self._last)  # lost release (or a slow gate: the host ignores dups)
+
+    def _finish(self, reason: str) -> None:
+        if self.ended.done():
+            return
+        sch = self.schedule
+        end_pub = getattr(self, "_end_pub", None)
+        if end_pub is not None:
+            end_pub.put(msgpack.packb({"t": sch.t, "reason": reason}))
+        now = time.perf_counter()
+        run_s = now - (self._t_start or now)
+        stats = {
+            "reason": reason,
+            "events": sch.events,
+            "t": sch.t,
+            "wall_s": now - self._t0,
+            "run_wall_s": run_s,
+            "events_per_s": sch.events / run_s if run_s > 0 else math.nan,
+            "dead": sorted(p for p, s in sch.p.items() if s.dead),
+            "finished": sorted(p for p, s in sch.p.items() if s.done),
+        }
+        self.ended.set_result(stats)
