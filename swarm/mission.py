@@ -204,6 +204,7 @@ async def run_mission(
     progress: ProgressFn | None = None,
     *,
     bus_config: BusConfig | None = None,
+    external: bool = False,
     timeout_s: float = 3600.0,
 ) -> MissionOutcome:
     """Run one mission and return its outcome.
@@ -213,6 +214,7 @@ async def run_mission(
         processes: 0 = all robots in this process; P >= 1 = P spawned worker processes.
         progress: called now and then with (virtual time, counters) for a progress bar.
         bus_config: override the bus (tests); default embedded, or a loopback hub with workers.
+        external: the robots run elsewhere (``swarm agents`` on other machines); wait for them.
         timeout_s: wall-time limit for the whole mission.
     """
     t_wall0 = time.perf_counter()
@@ -258,7 +260,7 @@ async def run_mission(
                 )
                 proc.start()
                 procs.append(proc)
-        else:
+        elif not external:
             robots = build_robots(bus, host, spec, list(range(n)))
             local_tasks = [asyncio.ensure_future(r.run()) for r in robots]
         coord_task = asyncio.ensure_future(coord.run()) if coord is not None else None

@@ -260,22 +260,24 @@ async def test_malformed_and_duplicate_frames_are_counted(hub, run_id):
 
 
 def _spawn_workers(locator, run_id, groups, n, stall=None):
-    q = SPAWN.Queue()
-    procs = []
+    # One queue per child: a child killed while holding a shared queue's lock would block others.
+    queues, procs = [], []
     for i, pids in enumerate(groups):
         stall_at = stall[1] if stall is not None and stall[0] == i else None
+        q = SPAWN.Queue()
         pr = SPAWN.Process(
             target=_procs.clock_child, args=(locator, run_id, pids, SEED, n, q, stall_at)
         )
         pr.start()
+        queues.append(q)
         procs.append(pr)
-    return q, procs
+    return queues, procs
 
 
-async def _gather(q, count, timeout_s=30):
+async def _gather(queues, timeout_s=30):
     loop = asyncio.get_running_loop()
     takes = {}
-    for _ in range(count):
+    for q in queues:
         takes.update(await loop.run_in_executor(None, get_msg, q, "takes", timeout_s))
     return takes
 
@@ -290,11 +292,11 @@ async def test_virtual_trace_across_three_processes(hub, run_id, placement):
         if placement == "round-robin"
         else [pids[0:3], pids[3:6], pids[6:9]]
     )
-    q, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES)
+    queues, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES)
     try:
         coord = VirtualCoordinator(hub, run_id, set(pids), record=True)
         stats = await asyncio.wait_for(coord.run(), 60)
-        takes = await _gather(q, 3)
+        takes = await _gather(queues)
     finally:
         for pr in procs:
             pr.join(15)
@@ -314,16 +316,16 @@ async def test_virtual_trace_across_three_processes(hub, run_id, placement):
 async def test_sigkill_of_a_worker_mid_run(hub, run_id):
     pids = list(range(6))
     groups = [[0, 1], [2, 3], [4, 5]]
-    q, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES, stall=(1, 5))
+    queues, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES, stall=(1, 5))
     t0 = time.monotonic()
     try:
         coord = VirtualCoordinator(hub, run_id, set(pids), record=True)
         run = asyncio.ensure_future(coord.run())
         loop = asyncio.get_running_loop()
-        victim = await loop.run_in_executor(None, get_msg, q, "stall", 30)
+        victim = await loop.run_in_executor(None, get_msg, queues[1], "stall", 30)
         os.kill(victim, signal.SIGKILL)
         stats = await asyncio.wait_for(run, 30)
-        takes = await _gather(q, 2)
+        takes = await _gather([queues[0], queues[2]])
     finally:
         for pr in procs:
             pr.join(15)

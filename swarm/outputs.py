@@ -1,0 +1,96 @@
+"""Files a mission writes with ``--out DIR``: result.json, legs.csv, messages.csv, figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+from swarm.mission import MissionOutcome
+from swarm.results import MissionResult
+
+__all__ = ["write_outputs"]
+
+LEG_COLUMNS = ["robot", "leg", "t_start_s", "t_end_s", "x0_m", "y0_m", "x1_m", "y1_m"]
+MESSAGE_COLUMNS = [
+    "t_send_s",
+    "sender",
+    "receiver",
+    "seq",
+    "bytes",
+    "delivered",
+    "cause",
+    "t_deliver_s",
+]
+
+
+def write_outputs(
+    out: MissionOutcome, result: MissionResult, out_dir: Path, *, plot: bool = False
+) -> list[Path]:
+    """Write the mission's files into ``out_dir`` (created); returns the paths written."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    path = out_dir / "result.json"
+    path.write_text(json.dumps(result.model_dump(mode="json"), indent=2) + "\n")
+    written.append(path)
+
+    path = out_dir / "legs.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(LEG_COLUMNS)
+        for robot, track in sorted(out.simulator.tracks.items()):
+            for k, (t0, t1, a, b) in enumerate(track.legs):
+                w.writerow([robot, k, t0, t1, a[0], a[1], b[0], b[1]])
+    written.append(path)
+
+    path = out_dir / "messages.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(MESSAGE_COLUMNS)
+        rows = [row for rep in out.reports.values() for row in rep.get("events", [])]
+        rows.sort(key=lambda r: (r[0], r[1], r[3], r[2]))
+        for row in rows:
+            w.writerow(["" if v is None else v for v in row])
+    written.append(path)
+
+    if plot:
+        written.extend(_figures(out, out_dir))
+    return written
+
+
+def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
+    from swarm.plots import animate_mission, plot_snapshot
+
+    sim = out.simulator
+    grid = sim.field.grid(100)
+    legs = {i: t.legs for i, t in sim.tracks.items()}
+    t_end = float(out.end.t_end) if out.end is not None else float(sim.t_max)
+    if not out.knowledge:
+        return []
+    focus = out.end.robot if out.end is not None and out.end.robot in out.knowledge else None
+    if focus is None:
+        focus = min(out.knowledge)
+    k = out.knowledge[focus]
+    shared = {i: _last_broadcast(legs[i], t_end) for i in legs}
+    snap = plot_snapshot(
+        out_dir / "snapshot.png",
+        field=grid,
+        knowledge_mean=k.mean,
+        knowledge_std=k.std,
+        legs=legs,
+        t=t_end,
+        source=tuple(sim.source),
+        focus_robot=focus,
+        shared_until=shared,
+        title=f"{out.spec.scenario.name}: robot {focus} at t = {t_end:.1f} s",
+    )
+    gif = animate_mission(
+        out_dir / "mission.gif", field=grid, legs=legs, t_end=t_end, source=tuple(sim.source)
+    )
+    return [snap, gif]
+
+
+def _last_broadcast(legs: list, t: float) -> float:
+    """A robot broadcasts a leg's observations when it starts the next leg."""
+    starts = [t0 for t0, _t1, _a, _b in legs if t0 <= t]
+    return max(starts) if starts else 0.0

@@ -1,0 +1,357 @@
+"""Mission figures: the paper-style snapshot (Fig. 4 of Ghassemi & Chowdhury, IDETC 2019) and a GIF.
+
+The snapshot has two panels side by side: (a) the focus robot's uncertainty map σ(x) with the
+robots' positions; (b) the true field (gray solid contours), the focus robot's knowledge mean (gray
+dashed), and every robot's path: blue solid where the observations along it were already shared,
+red solid where travelled but not yet shared, red dashed where planned but not yet travelled.
+
+Everything draws on a :class:`matplotlib.figure.Figure` with the Agg canvas, so importing or calling
+this module never touches pyplot or the global backend.
+
+Legs are the referee's ``(t0, t1, a, b)`` tuples (:attr:`scenarios.simulator.Simulator.tracks`):
+the robot moves in a straight line from ``a`` at ``t0`` to ``b`` at ``t1``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
+
+from scenarios.fields import FieldGrid
+
+__all__ = ["animate_mission", "build_snapshot", "plot_snapshot", "position_at", "split_path"]
+
+LegT = tuple[float, float, Any, Any]
+Legs = Mapping[int, Sequence[LegT]]
+
+SHARED = dict(color="tab:blue", linestyle="-", linewidth=2.0)
+UNSHARED = dict(color="tab:red", linestyle="-", linewidth=2.0)
+PLANNED = dict(color="tab:red", linestyle="--", linewidth=1.6)
+TRUTH_COLOR = "0.45"
+SNAPSHOT_PX = (1600, 700)
+SNAPSHOT_DPI = 110
+
+
+def _leg(leg: LegT) -> tuple[float, float, np.ndarray, np.ndarray]:
+    t0, t1, a, b = leg
+    return float(t0), float(t1), np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+
+
+def _along(t0: float, t1: float, a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
+    if t1 <= t0:
+        return b.copy()
+    u = min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+    return a + u * (b - a)
+
+
+def position_at(legs_of_robot: Sequence[LegT], t: float) -> np.ndarray:
+    """Where a robot is at time ``t``, moving in a straight line along each leg.
+
+    Before the first leg the robot is at that leg's start; between legs and after the last one it
+    holds the last point reached.
+
+    Args:
+        legs_of_robot: the robot's ``(t0, t1, a, b)`` legs in time order.
+        t: the time, s.
+
+    Returns:
+        The position, shape (2,).
+
+    Raises:
+        ValueError: ``legs_of_robot`` is empty.
+    """
+    if not legs_of_robot:
+        raise ValueError("position_at needs at least one leg (got none)")
+    legs = [_leg(leg) for leg in legs_of_robot]
+    if t <= legs[0][0]:
+        return legs[0][2].copy()
+    pos = legs[0][2]
+    for t0, t1, a, b in legs:
+        if t < t0:
+            break
+        pos = _along(t0, t1, a, b, t)
+    return np.array(pos, dtype=float)
+
+
+def split_path(
+    legs_of_robot: Sequence[LegT], t: float, shared_until: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One robot's path at time ``t``, split the way the paper's snapshot colours it.
+
+    A robot broadcasts a leg's observations when it reaches the leg's end, so by default every leg
+    finished by ``t`` counts as shared.
+
+    Args:
+        legs_of_robot: the robot's ``(t0, t1, a, b)`` legs in time order.
+        t: the snapshot time, s.
+        shared_until: the robot's last broadcast time; legs with ``t1 <= shared_until`` are
+            shared, later finished legs are travelled but not shared (default ``t``).
+
+    Returns:
+        ``(shared, unshared, planned)`` polylines, each shape (k, 2) (k = 0 when empty): the shared
+        path, then the travelled but unshared path up to the position at ``t`` (it starts where
+        ``shared`` ends), then the remainder of the current leg.
+    """
+    cut = t if shared_until is None else min(t, shared_until)
+    shared: list[np.ndarray] = []
+    unshared: list[np.ndarray] = []
+    planned: list[np.ndarray] = []
+    for t0, t1, a, b in (_leg(leg) for leg in legs_of_robot):
+        if t0 > t:
+            break  # not started yet
+        if t1 <= t:
+            target = shared if t1 <= cut else unshared
+            target += [a, b] if not target else [b]
+            continue
+        # The current leg: travelled up to t, planned from there.
+        here = _along(t0, t1, a, b, t)
+        if t > t0:
+            unshared += [a, here] if not unshared else [here]
+        planned = [here, b]
+        break
+    if shared and unshared:
+        unshared.insert(0, shared[-1])  # joined, even if the legs were not contiguous
+    return _line(shared), _line(unshared), _line(planned)
+
+
+def _line(points: list[np.ndarray]) -> np.ndarray:
+    # A lone point is no line.
+    return np.array(points, dtype=float) if len(points) > 1 else np.empty((0, 2))
+
+
+def _bounds(field: FieldGrid) -> tuple[float, float, float, float]:
+    return float(field.x[0]), float(field.x[-1]), float(field.y[0]), float(field.y[-1])
+
+
+def _coords(field: FieldGrid, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Node coordinates for ``grid`` (ny, nx) spanning the arena of ``field``."""
+    x0, x1, y0, y1 = _bounds(field)
+    ny, nx = np.shape(grid)
+    return np.linspace(x0, x1, nx), np.linspace(y0, y1, ny)
+
+
+def _levels(values: np.ndarray, n: int = 9) -> np.ndarray | None:
+    lo, hi = float(np.nanmin(values)), float(np.nanmax(values))
+    if not np.isfinite(lo) or not np.isfinite(hi) or hi - lo < 1e-12:
+        return None
+    return np.linspace(lo, hi, n + 2)[1:-1]
+
+
+def _frame(ax, field: FieldGrid, title: str) -> None:
+    x0, x1, y0, y1 = _bounds(field)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title)
+
+
+def _robot_markers(ax, positions: Mapping[int, np.ndarray], face: str, edge: str) -> None:
+    for robot, p in sorted(positions.items()):
+        ax.plot(*p, "o", ms=8, mfc=face, mec=edge, mew=1.5, gid=f"robot:{robot}", zorder=5)
+        ax.annotate(
+            str(robot), p, xytext=(6, 6), textcoords="offset points", fontsize=10,
+            fontweight="bold", color=edge, gid=f"label:{robot}", zorder=6,
+        )  # fmt: skip
+
+
+def build_snapshot(
+    *,
+    field: FieldGrid,
+    knowledge_mean: np.ndarray,
+    knowledge_std: np.ndarray,
+    legs: Legs,
+    t: float,
+    source: Sequence[float],
+    focus_robot: int,
+    shared_until: Mapping[int, float] | None = None,
+    title: str = "",
+    epsilon_m: float | None = None,
+) -> Figure:
+    """The snapshot figure (see :func:`plot_snapshot`), not yet saved.
+
+    Lines carry a ``gid`` naming what they show: ``shared:<robot>``, ``unshared:<robot>``,
+    ``planned:<robot>``, ``robot:<robot>`` (the marker), ``source``.
+    """
+    mean, std = np.asarray(knowledge_mean, float), np.asarray(knowledge_std, float)
+    if mean.shape != std.shape:
+        raise ValueError(f"knowledge_mean {mean.shape} and knowledge_std {std.shape} must match")
+    w, h = SNAPSHOT_PX
+    fig = Figure(figsize=(w / SNAPSHOT_DPI, h / SNAPSHOT_DPI), dpi=SNAPSHOT_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_u, ax_k = fig.subplots(1, 2)
+    x0, x1, y0, y1 = _bounds(field)
+    positions = {r: position_at(lg, t) for r, lg in legs.items() if lg}
+    src = np.asarray(source, dtype=float)
+
+    # (a) Uncertainty map σ(x) of the focus robot.
+    im = ax_u.imshow(
+        std, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", interpolation="bilinear",
+        aspect="equal",
+    )  # fmt: skip
+    fig.colorbar(im, ax=ax_u, shrink=0.9, label="σ(x)")
+    _robot_markers(ax_u, positions, face="white", edge="black")
+    _frame(ax_u, field, f"(a) Uncertainty map of robot {focus_robot} at t = {t:.1f} s")
+
+    # (b) Robots and knowledge.
+    kx, ky = _coords(field, mean)
+    lv = _levels(field.values)
+    if lv is not None:
+        ax_k.contour(field.X, field.Y, field.values, levels=lv, colors=TRUTH_COLOR,
+                     linestyles="solid", linewidths=1.0)  # fmt: skip
+    lv = _levels(mean)
+    if lv is not None:
+        ax_k.contour(kx, ky, mean, levels=lv, colors=TRUTH_COLOR, linestyles="dashed",
+                     linewidths=1.0)  # fmt: skip
+    for robot, lg in sorted(legs.items()):
+        until = None if shared_until is None else shared_until.get(robot)
+        for kind, path, style in zip(
+            ("shared", "unshared", "planned"), split_path(lg, t, until), (SHARED, UNSHARED, PLANNED)
+        ):
+            if len(path):
+                ax_k.plot(path[:, 0], path[:, 1], gid=f"{kind}:{robot}", zorder=3, **style)
+    _robot_markers(ax_k, positions, face="black", edge="black")
+    ax_k.plot(*src, "o", ms=9, color="red", mec="darkred", gid="source", zorder=7)
+    if epsilon_m:
+        ax_k.add_patch(Circle(src, epsilon_m, fill=False, ec="red", lw=1.0, ls=":", zorder=7))
+    _frame(ax_k, field, f"(b) Robots and knowledge of robot {focus_robot} at t = {t:.1f} s")
+    handles = [
+        Line2D([], [], color=TRUTH_COLOR, ls="-", label="true field"),
+        Line2D([], [], color=TRUTH_COLOR, ls="--", label=f"knowledge (robot {focus_robot})"),
+        Line2D([], [], label="travelled, shared", **SHARED),
+        Line2D([], [], label="travelled, not shared", **UNSHARED),
+        Line2D([], [], label="planned", **PLANNED),
+        Line2D([], [], ls="", marker="o", color="black", label="robot"),
+        Line2D([], [], ls="", marker="o", color="red", mec="darkred", label="source"),
+    ]
+    fig.legend(handles=handles, loc="outside right center", fontsize=9, frameon=False)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_snapshot(
+    path: str | Path,
+    *,
+    field: FieldGrid,
+    knowledge_mean: np.ndarray,
+    knowledge_std: np.ndarray,
+    legs: Legs,
+    t: float,
+    source: Sequence[float],
+    focus_robot: int,
+    shared_until: Mapping[int, float] | None = None,
+    title: str = "",
+    epsilon_m: float | None = None,
+) -> Path:
+    """Save the paper-style snapshot of a mission at time ``t`` as a 1600 x 700 px PNG.
+
+    Args:
+        path: the PNG to write (parent folders are created).
+        field: the true field on a grid (its first and last nodes are the arena bounds).
+        knowledge_mean: the focus robot's GP mean, (ny, nx) on the arena grid.
+        knowledge_std: the focus robot's GP standard deviation, same shape.
+        legs: each robot's ``(t0, t1, a, b)`` legs in time order.
+        t: the snapshot time, s.
+        source: the source position ``(x, y)``, m.
+        focus_robot: whose knowledge is drawn.
+        shared_until: each robot's last broadcast time; legs ending later are drawn as travelled
+            but not shared (default: every finished leg is shared).
+        title: an optional title over both panels.
+        epsilon_m: when given, the detection circle around the source.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: knowledge_mean and knowledge_std differ in shape.
+    """
+    fig = build_snapshot(
+        field=field, knowledge_mean=knowledge_mean, knowledge_std=knowledge_std, legs=legs, t=t,
+        source=source, focus_robot=focus_robot, shared_until=shared_until, title=title,
+        epsilon_m=epsilon_m,
+    )  # fmt: skip
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=SNAPSHOT_DPI)
+    return out
+
+
+def _trail(legs_of_robot: Sequence[LegT], t: float) -> np.ndarray:
+    """The path travelled up to ``t``: leg starts reached, then the position at ``t``."""
+    pts = [_leg(leg)[2] for leg in legs_of_robot if float(leg[0]) < t]
+    pts.append(position_at(legs_of_robot, t))
+    return np.array(pts)
+
+
+def animate_mission(
+    path: str | Path,
+    *,
+    field: FieldGrid,
+    legs: Legs,
+    t_end: float,
+    source: Sequence[float],
+    frames: int = 60,
+    fps: int = 10,
+) -> Path:
+    """Save a GIF of the robots moving over the true field's contours, from t = 0 to ``t_end``.
+
+    Args:
+        path: the GIF to write (parent folders are created).
+        field: the true field on a grid.
+        legs: each robot's ``(t0, t1, a, b)`` legs in time order.
+        t_end: the last frame's time, s.
+        source: the source position ``(x, y)``, m.
+        frames: number of frames, >= 1.
+        fps: frames per second, >= 1.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ValueError: frames or fps below 1.
+    """
+    from PIL import Image
+
+    if frames < 1 or fps < 1:
+        raise ValueError(f"frames and fps must be >= 1 (got frames={frames}, fps={fps})")
+    fig = Figure(figsize=(6.4, 6.0), dpi=80, layout="constrained")
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    lv = _levels(field.values)
+    if lv is not None:
+        ax.contour(field.X, field.Y, field.values, levels=lv, colors=TRUTH_COLOR, linewidths=0.9)
+    ax.plot(*np.asarray(source, dtype=float), "o", ms=9, color="red", mec="darkred", zorder=7)
+    _frame(ax, field, "")
+    robots = [r for r, lg in sorted(legs.items()) if lg]
+    cmap = [f"C{i % 10}" for i in range(len(robots))]
+    trails = [ax.plot([], [], "-", lw=1.8, color=c)[0] for c in cmap]
+    dots = [ax.plot([], [], "o", ms=8, color=c, mec="black", zorder=5)[0] for c in cmap]
+    tags = [ax.annotate(str(r), (0, 0), xytext=(6, 6), textcoords="offset points", fontsize=9,
+                        fontweight="bold") for r in robots]  # fmt: skip
+    images = []
+    for t in np.linspace(0.0, float(t_end), frames):
+        for robot, trail, dot, tag in zip(robots, trails, dots, tags):
+            pts = _trail(legs[robot], t)
+            trail.set_data(pts[:, 0], pts[:, 1])
+            dot.set_data(pts[-1:, 0], pts[-1:, 1])
+            tag.xy = tuple(pts[-1])
+        ax.set_title(f"t = {t:6.1f} s")
+        canvas.draw()
+        rgb = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba()).convert("RGB")
+        images.append(rgb.quantize(colors=64, method=Image.Quantize.MEDIANCUT))
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(
+        out, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0,
+        disposal=1, optimize=False,
+    )  # fmt: skip
+    return out
