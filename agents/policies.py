@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from agents.brain.baselines import ExhaustivePolicy, LevyWalkPolicy, PSOPolicy, RandomWalkPolicy
 from agents.brain.bayes_swarm import BayesSwarmPolicy
 from agents.brain.policy import ArenaSpec, MotionSpec, Policy
 
@@ -36,7 +37,33 @@ def _bayes_swarm(
     return BayesSwarmPolicy(arena, motion, alpha=alpha, n_max=n_max, seed=seed, **params)
 
 
-POLICIES: dict[str, Factory] = {"bayes-swarm": _bayes_swarm}
+def _baseline(cls: type) -> Factory:
+    """A factory for a baseline: alpha and n_max are Bayes-Swarm's and ignored."""
+
+    def factory(
+        arena: ArenaSpec,
+        motion: MotionSpec,
+        *,
+        alpha: float,
+        n_max: int,
+        seed: int,
+        robot: int,
+        n_robots: int,
+        params: Mapping[str, Any],
+    ) -> Policy:
+        return cls(arena, motion, seed=seed, robot=robot, n_robots=n_robots, **params)
+
+    factory.__name__ = f"_{cls.name.replace('-', '_')}"
+    return factory
+
+
+POLICIES: dict[str, Factory] = {
+    "bayes-swarm": _bayes_swarm,
+    "random-walk": _baseline(RandomWalkPolicy),
+    "levy-walk": _baseline(LevyWalkPolicy),
+    "exhaustive": _baseline(ExhaustivePolicy),
+    "pso": _baseline(PSOPolicy),
+}
 
 
 def policy_names() -> list[str]:

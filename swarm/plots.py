@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib import patheffects
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -34,6 +35,7 @@ Legs = Mapping[int, Sequence[LegT]]
 SHARED = dict(color="tab:blue", linestyle="-", linewidth=2.0)
 UNSHARED = dict(color="tab:red", linestyle="-", linewidth=2.0)
 PLANNED = dict(color="tab:red", linestyle="--", linewidth=1.6)
+KINDS = ("shared", "unshared", "planned")
 TRUTH_COLOR = "0.45"
 SNAPSHOT_PX = (1600, 700)
 SNAPSHOT_DPI = 110
@@ -154,13 +156,19 @@ def _frame(ax, field: FieldGrid, title: str) -> None:
     ax.set_title(title)
 
 
+def _tag(ax, robot: int, p, color: str, **kw):
+    """The robot's id next to its marker, outlined in white to stay legible over lines."""
+    return ax.annotate(
+        str(robot), tuple(p), xytext=(6, 6), textcoords="offset points", fontsize=10,
+        fontweight="bold", color=color, gid=f"label:{robot}", zorder=6,
+        path_effects=[patheffects.withStroke(linewidth=2.5, foreground="white")], **kw,
+    )  # fmt: skip
+
+
 def _robot_markers(ax, positions: Mapping[int, np.ndarray], face: str, edge: str) -> None:
     for robot, p in sorted(positions.items()):
-        ax.plot(*p, "o", ms=8, mfc=face, mec=edge, mew=1.5, gid=f"robot:{robot}", zorder=5)
-        ax.annotate(
-            str(robot), p, xytext=(6, 6), textcoords="offset points", fontsize=10,
-            fontweight="bold", color=edge, gid=f"label:{robot}", zorder=6,
-        )  # fmt: skip
+        ax.plot(*p, "o", ms=7, mfc=face, mec=edge, mew=1.5, gid=f"robot:{robot}", zorder=5)
+        _tag(ax, robot, p, edge)
 
 
 def build_snapshot(
@@ -185,7 +193,8 @@ def build_snapshot(
     if mean.shape != std.shape:
         raise ValueError(f"knowledge_mean {mean.shape} and knowledge_std {std.shape} must match")
     w, h = SNAPSHOT_PX
-    fig = Figure(figsize=(w / SNAPSHOT_DPI, h / SNAPSHOT_DPI), dpi=SNAPSHOT_DPI, layout="constrained")
+    size = (w / SNAPSHOT_DPI, h / SNAPSHOT_DPI)
+    fig = Figure(figsize=size, dpi=SNAPSHOT_DPI, layout="constrained")
     FigureCanvasAgg(fig)
     ax_u, ax_k = fig.subplots(1, 2)
     x0, x1, y0, y1 = _bounds(field)
@@ -213,9 +222,8 @@ def build_snapshot(
                      linewidths=1.0)  # fmt: skip
     for robot, lg in sorted(legs.items()):
         until = None if shared_until is None else shared_until.get(robot)
-        for kind, path, style in zip(
-            ("shared", "unshared", "planned"), split_path(lg, t, until), (SHARED, UNSHARED, PLANNED)
-        ):
+        parts = split_path(lg, t, until)
+        for kind, path, style in zip(KINDS, parts, (SHARED, UNSHARED, PLANNED), strict=True):
             if len(path):
                 ax_k.plot(path[:, 0], path[:, 1], gid=f"{kind}:{robot}", zorder=3, **style)
     _robot_markers(ax_k, positions, face="black", edge="black")
@@ -332,22 +340,31 @@ def animate_mission(
     ax.plot(*np.asarray(source, dtype=float), "o", ms=9, color="red", mec="darkred", zorder=7)
     _frame(ax, field, "")
     robots = [r for r, lg in sorted(legs.items()) if lg]
-    cmap = [f"C{i % 10}" for i in range(len(robots))]
-    trails = [ax.plot([], [], "-", lw=1.8, color=c)[0] for c in cmap]
-    dots = [ax.plot([], [], "o", ms=8, color=c, mec="black", zorder=5)[0] for c in cmap]
-    tags = [ax.annotate(str(r), (0, 0), xytext=(6, 6), textcoords="offset points", fontsize=9,
-                        fontweight="bold") for r in robots]  # fmt: skip
+    colors = [f"C{i % 10}" for i in range(len(robots))]
+    trails = [ax.plot([], [], "-", lw=1.8, color=c, animated=True)[0] for c in colors]
+    dots = [ax.plot([], [], "o", ms=8, color=c, mec="black", zorder=5, animated=True)[0]
+            for c in colors]  # fmt: skip
+    tags = [_tag(ax, r, (0, 0), "black", animated=True) for r in robots]
+    ax.set_title(" ")  # room for the clock, drawn over it each frame
+    clock = ax.text(0.5, 1.01, "", transform=ax.transAxes, ha="center", va="bottom",
+                    fontsize=12, animated=True)  # fmt: skip
+    # Blitting: draw the contours once, then only the moving artists on a copy of them.
+    canvas.draw()
+    fig.set_layout_engine("none")
+    background = canvas.copy_from_bbox(fig.bbox)
     images = []
     for t in np.linspace(0.0, float(t_end), frames):
-        for robot, trail, dot, tag in zip(robots, trails, dots, tags):
+        canvas.restore_region(background)
+        for robot, trail, dot, tag in zip(robots, trails, dots, tags, strict=True):
             pts = _trail(legs[robot], t)
             trail.set_data(pts[:, 0], pts[:, 1])
             dot.set_data(pts[-1:, 0], pts[-1:, 1])
             tag.xy = tuple(pts[-1])
-        ax.set_title(f"t = {t:6.1f} s")
-        canvas.draw()
-        rgb = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba()).convert("RGB")
-        images.append(rgb.quantize(colors=64, method=Image.Quantize.MEDIANCUT))
+        clock.set_text(f"t = {t:.1f} s")
+        for artist in (*trails, *dots, *tags, clock):
+            ax.draw_artist(artist)
+        rgba = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
+        images.append(rgba.convert("RGB").quantize(colors=64, method=Image.Quantize.MEDIANCUT))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(

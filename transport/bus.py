@@ -356,6 +356,9 @@ class Bus:
         self._loop = loop
         self._closed = False
         self._owned: list = []  # everything declared, undeclared at close
+        # Process-local registry: protocols built on the bus (the virtual clock) find their
+        # peers of the same process here and hand them messages directly instead of via Zenoh.
+        self.local: dict = {}
         self.locators: list[str] = self._read_locators()
 
     # -- life cycle -------------------------------------------------------------------------

@@ -250,7 +250,10 @@ class Participant:
         self.sent[stream] = seq + 1
         t_send = self.now()
         pub.put(frame(self.pid, seq, t_send, payload))
-        self.host._ingest(stream, Envelope(self.pid, seq, t_send, bytes(payload)))
+        env = Envelope(self.pid, seq, t_send, bytes(payload))
+        # Every host of this run on this bus (their subscribers ignore this session's puts).
+        for host in list(self.host.bus.local.get(("vclock-hosts", self.host.run), {}).values()):
+            host._ingest(stream, env)
         return seq
 
     def take(self, stream: str) -> list[Envelope]:
@@ -301,6 +304,9 @@ class ClockHost:
         mode: ``"virtual"`` (a VirtualCoordinator decides) or ``"wall"`` (WallClock).
         speed, epoch: the WallClock's, in wall mode.
         gate_timeout_s: how long a release may wait for announced messages before GateTimeout.
+
+    Create it inside the running event loop. Several hosts may share one bus (e.g. the
+    simulator's and the robots' in one process); they hand each other messages directly.
     """
 
     def __init__(
@@ -333,6 +339,7 @@ class ClockHost:
         self._coord_seen = False
         self._closed = False
         self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
+        bus.local.setdefault(("vclock-hosts", self.run), {})[self.id] = self
         bus.subscribe_callback(keys.clock(run, "end"), self._on_end)
         if mode == "virtual":
             bus.subscribe_callback(keys.clock(run, "ctl", self.id), self._on_ctl)
@@ -412,16 +419,25 @@ class ClockHost:
         if self._closed or not ps:
             return
         rows = [
-            [p.pid, p.step, p.wake, list(p.wake_on), p.sent, p.state == "done", p.priority]
+            [p.pid, p.step, p.wake, list(p.wake_on), dict(p.sent), p.state == "done", p.priority]
             for p in ps
         ]
-        self._rep.put(msgpack.packb({"h": self.id, "r": rows}))
+        coord = self.bus.local.get(("vclock-coord", self.run))
+        if coord is not None:  # same process: skip Zenoh, keep the message order
+            asyncio.get_running_loop().call_soon(coord._on_rows, self.id, rows)
+        else:
+            self._rep.put(msgpack.packb({"h": self.id, "r": rows}))
 
     def _on_ctl(self, key: str, data: bytes) -> None:
         try:
             msg = msgpack.unpackb(data, strict_map_key=False)
         except Exception:
             log.error("clock host %s: malformed control message on %s", self.id, key)
+            return
+        self._on_ctl_msg(msg)
+
+    def _on_ctl_msg(self, msg: dict) -> None:
+        if self._closed:
             return
         if msg.get("sync"):
             self._publish_report(
@@ -540,6 +556,7 @@ class ClockHost:
         if self._closed:
             return
         self._closed = True
+        self.bus.local.get(("vclock-hosts", self.run), {}).pop(self.id, None)
         self._end(None, "host closed")
         for p in self.participants.values():
             for pub in p._pubs.values():

@@ -84,8 +84,8 @@ class Schedule:
                 s.sent[stream] = n
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
         s.done = s.done or bool(done)
-        if self.outstanding == pid and s.step >= s.released:
-            self.outstanding = None
+        if self.outstanding == pid and (s.step >= s.released or s.done):
+            self.outstanding = None  # answered (or gave up: a failed gate reports it done)
 
     def on_alive(self, pid: int, alive: bool) -> None:
         s = self.p.get(pid)
@@ -187,6 +187,7 @@ class VirtualCoordinator:
             bus.watch_liveliness(keys.alive_all(run), self._on_alive),
         ]
         self._token = bus.declare_token(keys.clock(run, "coord"))
+        bus.local[("vclock-coord", run)] = self
         self._all.put(msgpack.packb({"sync": 1}))
         ticker = asyncio.ensure_future(self._tick())
         try:
@@ -195,6 +196,8 @@ class VirtualCoordinator:
             ticker.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await ticker
+            if bus.local.get(("vclock-coord", run)) is self:
+                del bus.local[("vclock-coord", run)]
             for obj in self._owned:
                 obj.close()
             self._owned.clear()
@@ -222,12 +225,20 @@ class VirtualCoordinator:
             return
         try:
             msg = msgpack.unpackb(data, strict_map_key=False)
-            host = str(msg["h"])
-            for row in msg["r"]:
-                self.schedule.on_report(host, *row)
+            host, rows = str(msg["h"]), list(msg["r"])
         except Exception:
             log.exception("coordinator: malformed report on %s", key)
             return
+        self._on_rows(host, rows)
+
+    def _on_rows(self, host: str, rows: list) -> None:
+        if self.ended.done():
+            return
+        for row in rows:
+            try:
+                self.schedule.on_report(host, *row)
+            except Exception:
+                log.exception("coordinator: malformed report row %r from host %s", row, host)
         self._advance()
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -256,6 +267,13 @@ class VirtualCoordinator:
         self._send(nxt)
 
     def _send(self, rel: Release) -> None:
+        self._last = rel
+        self._last_sent = time.perf_counter()
+        msg = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut}
+        host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
+        if host is not None:  # same process: skip Zenoh
+            asyncio.get_running_loop().call_soon(host._on_ctl_msg, msg)
+            return
         pub = self._ctl.get(rel.host)
         if pub is None:
             pub = self.bus.publisher(
@@ -263,9 +281,7 @@ class VirtualCoordinator:
             )
             self._ctl[rel.host] = pub
             self._owned.append(pub)
-        self._last = rel
-        self._last_sent = time.perf_counter()
-        pub.put(msgpack.packb({"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut}))
+        pub.put(msgpack.packb(msg))
 
     async def _tick(self) -> None:
         while not self.ended.done():

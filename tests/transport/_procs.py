@@ -138,3 +138,44 @@ def get_msg(q, kind: str, timeout_s: float = 20.0):
         msg = q.get(timeout=left)
         if msg[0] == kind:
             return msg[1]
+
+
+_LEAKED: list = []
+
+
+def bus_child_no_close(locator: str, prefix: str) -> None:
+    """Leaves its session open with active subscribers when the process ends."""
+    from transport.bus import Bus, BusConfig
+
+    async def main() -> Bus:
+        bus = await Bus.open(BusConfig.client([locator]))
+        bus.subscribe_callback(f"{prefix}/a/**", lambda k, p: None)
+        bus.subscribe(f"{prefix}/b/**")
+        bus.declare_token(f"{prefix}/alive/leaky")
+        await asyncio.sleep(0.05)
+        return bus
+
+    _LEAKED.append(asyncio.run(main()))  # still referenced at interpreter exit
+
+
+async def leg_robot(host, pid: int, seed: int, n: int) -> None:
+    """Publishes one ``leg`` per wake-up (priority 1: after a priority-0 referee at ties)."""
+    async with host.participant(pid, priority=1, streams=()) as p:
+        for t in wake_times(seed, pid, n):
+            await p.sleep_until(t)
+            p.publish("leg", f"{pid}@{t}".encode())
+
+
+def leg_child(locator: str, run: str, pids, seed: int, n: int) -> None:
+    from transport.bus import Bus, BusConfig
+    from transport.clock import ClockHost
+
+    async def main() -> None:
+        async with await Bus.open(BusConfig.client([locator])) as bus:
+            host = ClockHost(bus, run)
+            tasks = [asyncio.ensure_future(leg_robot(host, p, seed, n)) for p in pids]
+            await host.wait_end()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            await host.close()
+
+    asyncio.run(main())

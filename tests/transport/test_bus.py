@@ -179,3 +179,29 @@ async def test_liveliness_delete_after_sigkill(hub, run_id):
     assert time.monotonic() - t0 < 3.0
     await asyncio.get_running_loop().run_in_executor(None, proc.join, 10)
     assert proc.exitcode == -signal.SIGKILL
+
+
+@pytest.mark.timeout(60)
+async def test_child_that_forgets_to_close_still_exits(hub, run_id):
+    # Without the bus's pre-shutdown hook such a child hangs forever in interpreter shutdown.
+    proc = SPAWN.Process(target=_procs.bus_child_no_close, args=(hub.locators[0], run_id))
+    t0 = time.monotonic()
+    proc.start()
+    await asyncio.get_running_loop().run_in_executor(None, proc.join, 20)
+    assert proc.exitcode == 0
+    assert time.monotonic() - t0 < 10.0
+
+
+async def test_peer_mesh_through_a_seed(run_id):
+    # Gossip mesh: every peer listens on a free port and connects to one seed.
+    seed = await Bus.open(BusConfig.peer())
+    async with (
+        seed,
+        await Bus.open(BusConfig.peer(connect=seed.locators)) as a,
+        await Bus.open(BusConfig.peer(connect=seed.locators)) as b,
+    ):
+        sub = b.subscribe(f"{run_id}/mesh")
+        pub = a.publisher(f"{run_id}/mesh", block=True)
+        await _until(pub.matching, timeout_s=10)
+        pub.put(b"hello")
+        assert await asyncio.wait_for(sub.receive(), 5) == (f"{run_id}/mesh", b"hello")

@@ -21,14 +21,17 @@ from transport.vclock import Schedule, VirtualCoordinator
 SEED, N_WAKES = 7, 25
 
 
-async def _run_local(bus, run_id, pids, seed=SEED, n=N_WAKES):
+async def _run_local(bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1):
     coord = VirtualCoordinator(bus, run_id, set(pids), record=True)
-    host = ClockHost(bus, run_id)
+    hs = [ClockHost(bus, run_id) for _ in range(hosts)]
     takes: dict = {}
-    tasks = [asyncio.ensure_future(sleeper(host, p, seed, n, takes)) for p in pids]
+    tasks = [
+        asyncio.ensure_future(sleeper(hs[i % hosts], p, seed, n, takes)) for i, p in enumerate(pids)
+    ]
     stats = await asyncio.wait_for(coord.run(), 30)
     await asyncio.gather(*tasks)
-    await host.close()
+    for host in hs:
+        await host.close()
     await coord.close()
     return stats, coord.log, takes
 
@@ -125,6 +128,12 @@ async def test_virtual_trace_equals_reference_heap(bus, run_id, n):
     assert log == ref_releases
     assert takes == ref_takes  # (2): each take holds exactly the messages sent before it
     assert stats["reason"] == "finished" and stats["events"] == n * N_WAKES
+
+
+async def test_two_hosts_on_one_bus(bus, run_id):
+    pids = list(range(6))
+    _, log, takes = await _run_local(bus, run_id, pids, hosts=2)
+    assert (log, takes) == reference(pids, SEED, N_WAKES)
 
 
 async def test_same_seed_same_trace_different_seed_different(bus, run_id):
@@ -334,3 +343,71 @@ async def test_sigkill_of_a_worker_mid_run(hub, run_id):
     assert procs[1].exitcode == -signal.SIGKILL and procs[0].exitcode == procs[2].exitcode == 0
     assert time.monotonic() - t0 < 45
     await coord.close()
+
+
+@pytest.mark.timeout(90)
+async def test_wake_on_across_processes(hub, run_id):
+    # The simulator's shape: a referee next to the coordinator, robots in two other processes.
+    robots, n = [0, 1, 2, 3], 15
+    procs = [
+        SPAWN.Process(target=_procs.leg_child, args=(hub.locators[0], run_id, g, SEED, n))
+        for g in ([0, 1], [2, 3])
+    ]
+    for pr in procs:
+        pr.start()
+    coord = VirtualCoordinator(hub, run_id, {keys.SIM_ID, *robots}, record=True)
+    host = ClockHost(hub, run_id)
+    seen = []
+
+    async def referee():
+        async with host.participant(keys.SIM_ID, priority=0, streams=("leg",)) as p:
+            while p.now() < 1e9:
+                await p.sleep_until(1e9, wake_on=("leg",))
+                seen.extend((p.now(), e.sender, e.t_send, e.payload) for e in p.take("leg"))
+
+    try:
+        task = asyncio.ensure_future(referee())
+        stats = await asyncio.wait_for(coord.run(), 60)
+        await task
+    finally:
+        for pr in procs:
+            pr.join(15)
+    ref = sorted((t, 1, r) for r in robots for t in _procs.wake_times(SEED, r, n))
+    assert seen == [(t, r, t, f"{r}@{t}".encode()) for t, _, r in ref]
+    expected_log = []
+    for t, _, r in ref:  # each robot's release is followed by the referee's, same instant
+        expected_log += [(t, r), (t, keys.SIM_ID)]
+    assert coord.log == [*expected_log, (1e9, keys.SIM_ID)]
+    assert stats["reason"] == "finished" and [pr.exitcode for pr in procs] == [0, 0]
+    await host.close()
+
+
+async def test_gate_timeout_names_the_missing_message(bus, run_id):
+    import msgpack
+
+    from transport.errors import GateTimeout
+
+    coord = VirtualCoordinator(bus, run_id, {0, 1})
+    host = ClockHost(bus, run_id, gate_timeout_s=0.3)
+    # a fake participant 1 that claims one radio message it never sent
+    token = bus.declare_token(keys.alive(run_id, 1))
+    fake = bus.publisher(keys.clock(run_id, "rep", "fakehost"), block=True)
+    errors = []
+
+    async def robot():
+        async with host.participant(0, streams=("radio",)) as p:
+            with pytest.raises(GateTimeout) as exc:
+                await p.sleep_until(1.0)
+            errors.append(str(exc.value))
+
+    task = asyncio.ensure_future(robot())
+    run = asyncio.ensure_future(coord.run())
+    await asyncio.sleep(0.05)
+    fake.put(msgpack.packb({"h": "fakehost", "r": [[1, 0, 10.0, [], {"radio": 1}, False, 0]]}))
+    await asyncio.wait_for(task, 5)
+    assert "participant 0 at t=1" in errors[0]
+    assert "(stream 'radio', sender 1, seq 0)" in errors[0]
+    coord.stop("test over")
+    assert (await run)["reason"] == "test over"
+    token.close()
+    await host.close()
