@@ -298,6 +298,12 @@ class Robot:
     async def _loop(self) -> None:
         cfg = self.cfg
         k = 0
+        # Wait for the first release before sending anything: the clock starts only once every
+        # participant is registered, so every process's subscribers exist by then (a put right
+        # after a remote subscriber is declared can be missed; see notes on Zenoh).
+        await self.p.sleep_until(self.p.now())
+        if self._mission_ended():
+            return
         waypoint = self._decide(k, cfg.first_horizon_s)
         new_X, new_y = np.empty((0, 2)), np.empty(0)
         while True:

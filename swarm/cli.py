@@ -523,6 +523,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     from agents.policies import PolicyError
     from scenarios import ScenarioError
+    from swarm.grid import SweepError
     from transport.errors import ConfigError
 
     handler = COMMANDS.get(args.command)
@@ -532,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
         handler = sweep.COMMANDS[args.command]
     try:
         return handler(args)
-    except (ScenarioError, ConfigError, PolicyError, UsageError) as exc:
+    except (ScenarioError, ConfigError, PolicyError, UsageError, SweepError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

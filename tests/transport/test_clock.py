@@ -234,12 +234,11 @@ async def test_wall_mode_same_api(bus, run_id):
 
     await asyncio.wait_for(asyncio.gather(listener(), talker()), 5)
     assert got == [(2, 0, b"hi")]
-    with pytest.raises(MissionOver):
-        host.end_mission("done")
-        async with host.participant(3) as p:
-            await p.sleep_until(p.now() + 1)
-            raise AssertionError("not reached")
-        raise MissionOver("suppressed by async with, re-raised for the assertion")
+    host.end_mission("done")
+    late = host.participant(3)
+    await late.start()
+    with pytest.raises(MissionOver, match="the mission is over"):
+        await late.sleep_until(late.now() + 1)
     await host.close()
 
 
