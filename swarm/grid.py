@@ -313,7 +313,9 @@ class Sweep(BaseModel):
             msg = err["msg"].removeprefix("Value error, ")
             if err["type"] == "extra_forbidden":
                 known = ", ".join(SweepGrid.model_fields)
-                raise SweepError(f"{source}: unknown key {loc!r} (expected one of {known})") from None
+                raise SweepError(
+                    f"{source}: unknown key {loc!r} (expected one of {known})"
+                ) from None
             got = "" if "(got" in msg else f" (got {err['input']!r})"
             raise SweepError(f"{source}: {loc}: {msg}{got}") from None
         except SweepError as exc:

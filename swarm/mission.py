@@ -133,8 +133,13 @@ def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:
 def split_robots(n: int, processes: int) -> list[list[int]]:
     """Contiguous shares of ``range(n)`` for ``processes`` workers (consecutive ids together)."""
     processes = max(1, min(processes, n))
-    bounds = np.linspace(0, n, processes + 1).round().astype(int)
-    return [list(range(bounds[i], bounds[i + 1])) for i in range(processes)]
+    base, extra = divmod(n, processes)
+    shares, start = [], 0
+    for i in range(processes):
+        size = base + (1 if i < extra else 0)
+        shares.append(list(range(start, start + size)))
+        start += size
+    return shares
 
 
 def build_robots(bus: Bus, host: ClockHost, spec: MissionSpec, ids: list[int]) -> list[Robot]:

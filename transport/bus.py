@@ -303,7 +303,7 @@ class _CallbackSubscription:
 
 
 class Token:
-    """A liveliness token. Keep a reference: it is undeclared when closed (or the bus closes)."""
+    """A liveliness token; alive until ``close()`` or the bus closes (the bus holds it)."""
 
     def __init__(self, tok, key: str) -> None:
         self._tok = tok
@@ -592,7 +592,7 @@ class Bus:
     # -- liveliness -------------------------------------------------------------------------
 
     def declare_token(self, key: str) -> Token:
-        """Declare a liveliness token on ``key``; keep the returned object alive."""
+        """Declare a liveliness token on ``key`` (the bus keeps it until you close it)."""
         self._check()
         tok = Token(self._session.liveliness().declare_token(key), key)
         self._owned.append(tok)

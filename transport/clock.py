@@ -280,6 +280,21 @@ class Participant:
         if self.host.mode == "virtual":
             self.host._report(self)
 
+    async def leave(self) -> None:
+        """Vanish as a crashed robot would: withdraw the token without a final report.
+
+        The coordinator sees the liveliness DELETE of an unfinished participant and treats it
+        as a death (its sent counts stay frozen at its last report). Used for scheduled crashes,
+        so that a crash in one process behaves like a SIGKILL of a worker.
+        """
+        self.state = "done"
+        for pub in self._pubs.values():
+            pub.close()
+        self._pubs.clear()
+        if self._token is not None:
+            self._token.close()
+            self._token = None
+
     async def __aenter__(self) -> Participant:
         await self.start()
         return self

@@ -1,0 +1,333 @@
+"""Study figures from a sweep's ``results.csv``: median and quartiles across seeds, PNG.
+
+``plot_dir(DIR)`` finds which studies the sweep holds (``sweep.json``'s ``study``, else from the
+varying columns) and draws each into ``DIR/figures/``:
+
+- ``alpha_<scenario>.png`` (Study 1): completion time and mapping RMSE against alpha, one line per
+  swarm size;
+- ``scalability_<scenario>.png`` (Study 2): completion time, decisions per robot, mapping RMSE and
+  distance per robot against swarm size, one line per alpha;
+- ``comparison.png`` and ``comparison_speedup.png`` (Study 3): success rate and completion time per
+  policy per case (log scale), and the speed-up against exhaustive search;
+- ``observability_range.png``, ``observability_loss.png``: success and completion time against
+  radio range and message loss.
+
+Completion time of a mission that did not find the source is taken as its time limit (right-
+censored), so medians and quartiles stay defined and never flatter a policy; the figures say so.
+Failed (crashed) rows are left out. Everything draws on a :class:`~matplotlib.figure.Figure` with
+the Agg canvas: no pyplot, no global state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from swarm.sweep import load_results, read_meta
+
+__all__ = [
+    "DRAWERS",
+    "detect_studies",
+    "fault_value",
+    "plot_dir",
+    "policy_label",
+    "quartiles",
+    "time_to_find",
+]
+
+Row = dict[str, Any]
+DPI = 100
+CENSORED = "not found: counted at t_max"
+
+
+def time_to_find(row: Row) -> float:
+    """Completion time, or the time limit if the source was not found (right-censored)."""
+    if row.get("success"):
+        return float(row["completion_time_s"])
+    return float(row["t_max_s"])
+
+
+def quartiles(values: Iterable[float]) -> tuple[float, float, float]:
+    """(median, 25th, 75th percentile); NaNs if there are no values."""
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    if v.size == 0:
+        return (math.nan, math.nan, math.nan)
+    q1, med, q3 = np.percentile(v, [25, 50, 75])
+    return float(med), float(q1), float(q3)
+
+
+def fault_value(row: Row, key: str) -> float | None:
+    """The value of fault ``key`` (``range``, ``loss``, ...) in a row's ``spec_faults``.
+
+    ``range=none`` gives ``inf``; a key not given gives None.
+    """
+    value = None
+    for item in row.get("spec_faults") or []:
+        k, _, v = item.partition("=")
+        if k.strip() == key:
+            v = v.strip().lower()
+            value = math.inf if v in ("none", "off", "inf") else float(v)
+    return value
+
+
+def policy_label(row: Row) -> str:
+    """``bayes-swarm α=0.4`` for Bayes-Swarm (alpha matters), the policy name otherwise."""
+    if row["policy"] == "bayes-swarm":
+        return f"bayes-swarm α={row['alpha']:g}"
+    return str(row["policy"])
+
+
+def _ok(rows: Iterable[Row]) -> list[Row]:
+    return [r for r in rows if r.get("status") == "ok"]
+
+
+def _group(rows: Iterable[Row], key: Callable[[Row], Any]) -> dict[Any, list[Row]]:
+    out: dict[Any, list[Row]] = defaultdict(list)
+    for r in rows:
+        out[key(r)].append(r)
+    return dict(out)
+
+
+def _distinct(rows: Iterable[Row], col: str) -> list[Any]:
+    return sorted({r[col] for r in rows if r.get(col) is not None})
+
+
+def detect_studies(rows: Sequence[Row], meta: dict[str, Any] | None = None) -> list[str]:
+    """Which studies' figures fit these rows: ``sweep.json``'s study, else the varying columns."""
+    if meta and meta.get("study") in DRAWERS:
+        return [meta["study"]]
+    ok = _ok(rows)
+    if not ok:
+        return []
+    found = []
+    if len(_distinct(ok, "policy")) > 1:
+        found.append("comparison")
+    bs = [r for r in ok if r["policy"] == "bayes-swarm"]
+    if len(_distinct(bs, "alpha")) > 2:
+        found.append("alpha")
+    if len(_distinct(ok, "robots")) > 2:
+        found.append("scalability")
+    if any(fault_value(r, k) is not None for r in ok for k in ("range", "loss")):
+        found.append("observability")
+    return found or ["comparison"]
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _band(ax, xs, groups: Sequence[Sequence[float]], label: str, **kw) -> None:
+    stats = np.array([quartiles(g) for g in groups])
+    (line,) = ax.plot(xs, stats[:, 0], marker="o", markersize=3.5, label=label, **kw)
+    ax.fill_between(xs, stats[:, 1], stats[:, 2], color=line.get_color(), alpha=0.2, linewidth=0)
+
+
+def _seeds_note(rows: Sequence[Row]) -> str:
+    per = _group(
+        rows, lambda r: "|".join(p for p in r["run_key"].split("|") if p != f"s{r['seed']}")
+    )
+    counts = sorted({len(v) for v in per.values()})
+    n = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}–{counts[-1]}"
+    return f"median and quartiles over {n} seeds"
+
+
+# -- Study 1 ---------------------------------------------------------------------------------
+
+
+def draw_alpha(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Completion time and mapping RMSE against alpha, one line per swarm size, per scenario."""
+    paths = []
+    bs = [r for r in _ok(rows) if r["policy"] == "bayes-swarm"]
+    for scenario, srows in sorted(_group(bs, lambda r: r["scenario"]).items()):
+        fig = Figure(figsize=(10, 4), layout="constrained")
+        ax_t, ax_e = fig.subplots(1, 2)
+        for n, nrows in sorted(_group(srows, lambda r: r["robots"]).items()):
+            by_a = sorted(_group(nrows, lambda r: r["alpha"]).items())
+            xs = [a for a, _ in by_a]
+            _band(ax_t, xs, [[time_to_find(r) for r in g] for _, g in by_a], f"{n} robots")
+            _band(ax_e, xs, [[r["mapping_rmse"] for r in g] for _, g in by_a], f"{n} robots")
+        t_max = max(r["t_max_s"] for r in srows)
+        ax_t.axhline(t_max, color="0.5", linestyle=":", linewidth=1, label=f"t_max {t_max:g} s")
+        ax_t.set(xlabel="α (exploitation weight)", ylabel="completion time (s)")
+        ax_t.set_title(f"completion time ({CENSORED})", fontsize=9)
+        ax_e.set(xlabel="α (exploitation weight)", ylabel="mapping RMSE (signal units)")
+        ax_e.set_title("knowledge model error at mission end", fontsize=9)
+        for ax in (ax_t, ax_e):
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Study 1, {scenario}: Bayes-Swarm against α ({_seeds_note(srows)})")
+        paths.append(_save(fig, out_dir / f"alpha_{scenario}.png"))
+    return paths
+
+
+# -- Study 2 ---------------------------------------------------------------------------------
+
+
+def draw_scalability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Completion time, decisions/robot, mapping RMSE, distance/robot against swarm size."""
+    panels = [
+        ("completion time (s)", time_to_find, f"completion time ({CENSORED})"),
+        ("decisions per robot", lambda r: r["decisions_per_robot"], "decisions per robot"),
+        ("mapping RMSE (signal units)", lambda r: r["mapping_rmse"], "mapping error"),
+        ("distance per robot (m)", lambda r: r["distance_m"] / r["robots"], "distance per robot"),
+    ]
+    paths = []
+    for scenario, srows in sorted(_group(_ok(rows), lambda r: r["scenario"]).items()):
+        fig = Figure(figsize=(10, 7), layout="constrained")
+        axes = fig.subplots(2, 2).ravel()
+        for label, lrows in sorted(_group(srows, policy_label).items()):
+            by_n = sorted(_group(lrows, lambda r: r["robots"]).items())
+            xs = [n for n, _ in by_n]
+            for ax, (_, fn, _) in zip(axes, panels, strict=True):
+                _band(ax, xs, [[fn(r) for r in g] for _, g in by_n], label)
+        for ax, (ylabel, _, title) in zip(axes, panels, strict=True):
+            ax.set(xlabel="swarm size (robots)", ylabel=ylabel, xscale="log")
+            ax.set_title(title, fontsize=9)
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Study 2, {scenario}: scalability ({_seeds_note(srows)})")
+        paths.append(_save(fig, out_dir / f"scalability_{scenario}.png"))
+    return paths
+
+
+# -- Study 3 ---------------------------------------------------------------------------------
+
+
+def _label_order(labels: Iterable[str]) -> list[str]:
+    order = ["bayes-swarm", "exhaustive", "random-walk", "levy-walk", "pso"]
+    return sorted(
+        set(labels),
+        key=lambda s: (next((i for i, o in enumerate(order) if s.startswith(o)), 99), s),
+    )
+
+
+def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Success rate and completion time per policy per case; speed-up against exhaustive."""
+    ok = _ok(rows)
+    if not ok:
+        return []
+    cases = _distinct(ok, "scenario")
+    labels = _label_order(policy_label(r) for r in ok)
+    cell = _group(ok, lambda r: (r["scenario"], policy_label(r)))
+    width = 0.8 / len(labels)
+    x = np.arange(len(cases))
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    ax_s, ax_t = fig.subplots(2, 1, sharex=True)
+    for k, label in enumerate(labels):
+        pos = x - 0.4 + width * (k + 0.5)
+        succ = [np.mean([bool(r["success"]) for r in cell.get((c, label), [])] or [np.nan])
+                for c in cases]  # fmt: skip
+        stats = np.array([quartiles(time_to_find(r) for r in cell.get((c, label), []))
+                          for c in cases])  # fmt: skip
+        ax_s.bar(pos, succ, width, label=label)
+        err = np.vstack([stats[:, 0] - stats[:, 1], stats[:, 2] - stats[:, 0]])
+        ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, label=label)
+    ax_s.set(ylabel="success rate", ylim=(0, 1.05))
+    ax_s.set_title("fraction of seeds that found the source within t_max", fontsize=9)
+    ax_t.set(ylabel="completion time (s, log)", yscale="log")
+    ax_t.set_title(f"median completion time, bars: quartiles ({CENSORED})", fontsize=9)
+    ax_t.set_xticks(x, cases)
+    ax_t.set_xlabel("case study")
+    for ax in (ax_s, ax_t):
+        ax.grid(alpha=0.3, axis="y", which="both")
+    ax_s.legend(fontsize=8, ncols=min(len(labels), 4))
+    fig.suptitle(f"Study 3: comparison, {_distinct(ok, 'robots')} robots ({_seeds_note(ok)})")
+    paths = [_save(fig, out_dir / "comparison.png")]
+
+    exh = {c: quartiles(time_to_find(r) for r in cell.get((c, "exhaustive"), []))[0] for c in cases}
+    if any(math.isfinite(v) for v in exh.values()):
+        others = [lab for lab in labels if lab != "exhaustive"]
+        fig = Figure(figsize=(10, 4), layout="constrained")
+        ax = fig.subplots()
+        w = 0.8 / max(1, len(others))
+        for k, label in enumerate(others):
+            pos = x - 0.4 + w * (k + 0.5)
+            ratio = [exh[c] / quartiles(time_to_find(r) for r in cell.get((c, label), []))[0]
+                     for c in cases]  # fmt: skip
+            ax.bar(pos, ratio, w, label=label)
+        ax.axhline(1.0, color="0.3", linewidth=0.8)
+        ax.axhline(5.0, color="tab:red", linestyle=":", linewidth=1, label="5x (paper's claim)")
+        ax.set(ylabel="speed-up vs exhaustive (×, log)", yscale="log", xlabel="case study")
+        ax.set_xticks(x, cases)
+        ax.set_title(
+            "median exhaustive completion time / median completion time of the policy", fontsize=9
+        )
+        ax.grid(alpha=0.3, axis="y", which="both")
+        ax.legend(fontsize=8, ncols=3)
+        paths.append(_save(fig, out_dir / "comparison_speedup.png"))
+    return paths
+
+
+# -- observability ---------------------------------------------------------------------------
+
+
+def draw_observability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Success rate and completion time against radio range and against message loss."""
+    paths = []
+    ok = _ok(rows)
+    axes_spec = [
+        ("range", "radio range (m, log; ∞ = unlimited)", True),
+        ("loss", "message loss probability", False),
+    ]
+    for key, xlabel, logx in axes_spec:
+        krows = [r for r in ok if fault_value(r, key) is not None]
+        if not krows:
+            continue
+        fig = Figure(figsize=(10, 4), layout="constrained")
+        ax_s, ax_t = fig.subplots(1, 2)
+        for label, lrows in sorted(
+            _group(krows, lambda r: (r["scenario"], policy_label(r))).items()
+        ):
+            by_v = sorted(_group(lrows, lambda r, k=key: fault_value(r, k)).items())
+            finite = [v for v, _ in by_v if math.isfinite(v)]
+            top = max(finite) * 2 if finite else 1.0
+            xs = [v if math.isfinite(v) else top for v, _ in by_v]
+            name = f"{label[0]}, {label[1]}"
+            ax_s.plot(xs, [np.mean([bool(r["success"]) for r in g]) for _, g in by_v],
+                      marker="o", label=name)  # fmt: skip
+            _band(ax_t, xs, [[time_to_find(r) for r in g] for _, g in by_v], name)
+        ax_s.set(xlabel=xlabel, ylabel="success rate", ylim=(-0.02, 1.05))
+        ax_t.set(xlabel=xlabel, ylabel="completion time (s)")
+        ax_t.set_title(f"median and quartiles ({CENSORED})", fontsize=9)
+        for ax in (ax_s, ax_t):
+            if logx:
+                ax.set_xscale("log")
+            ax.grid(alpha=0.3, which="both")
+            ax.legend(fontsize=8)
+        fig.suptitle(f"Partial observability: {key} ({_seeds_note(krows)})")
+        paths.append(_save(fig, out_dir / f"observability_{key}.png"))
+    return paths
+
+
+DRAWERS: dict[str, Callable[[Sequence[Row], Path], list[Path]]] = {
+    "alpha": draw_alpha,
+    "scalability": draw_scalability,
+    "comparison": draw_comparison,
+    "observability": draw_observability,
+}
+
+
+def plot_dir(path: Path) -> list[Path]:
+    """Draw the figures of the sweep in ``path`` into ``path/figures/``; return the files.
+
+    Raises:
+        SweepError: no ``results.csv`` in ``path``.
+    """
+    path = Path(path)
+    rows = load_results(path)
+    studies = detect_studies(rows, read_meta(path))
+    out = path / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for name in studies:
+        written += DRAWERS[name](rows, out)
+    return written

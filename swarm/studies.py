@@ -1,0 +1,129 @@
+"""The predefined studies: the paper's three (Ghassemi & Chowdhury, IDETC 2019) and one beyond.
+
+Each study is a :class:`swarm.grid.Sweep` (``swarm sweep --study NAME [--quick]``); ``quick``
+is the smallest useful version (few seeds, fewer grid points) that runs in minutes on 2 cores.
+
+- ``alpha`` (Study 1, paper Figs. 6-7): completion time and mapping error against alpha in
+  [0, 1], several swarm sizes, on case 2 and case 4 (case 4 also on a fine grid near 0, where the
+  paper finds its best values).
+- ``scalability`` (Study 2, paper Fig. 8): case 4, alpha 0.4 as in the paper (and the scenario's
+  default alpha 0.1, see docs/results.md), swarm sizes 2 to 100.
+- ``comparison`` (Study 3, paper Table 3): all four cases, 5 robots, Bayes-Swarm at alpha 0.4 and
+  at the scenario's default alpha against every baseline. Baselines get a longer time limit
+  (:data:`BASELINE_T_MAX_S`), as the paper gives random walk and exhaustive search theirs.
+- ``observability`` (beyond the paper): case 4 at its default alpha, 5 robots, completion time
+  and success against radio range and against message loss.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from swarm.grid import Sweep, SweepGrid
+
+__all__ = ["BASELINES", "BASELINE_T_MAX_S", "CASES", "STUDIES", "default_alpha", "study"]
+
+CASES = ("case1", "case2", "case3", "case4")
+BASELINES = ("random-walk", "levy-walk", "exhaustive", "pso")
+
+BASELINE_T_MAX_S = {"case1": 60_000.0, "case2": 5_000.0, "case3": 60_000.0, "case4": 60_000.0}
+"""Time limits of the baselines in Study 3. The paper (Table 2) gives random walk 4,000 /
+50,000 / 60,000 / 60,000 s; exhaustive search needs up to ~47,000 s to sweep a 48 m arena in five
+strips with lanes 0.1 m apart, so the large arenas get 60,000 s."""
+BASELINE_T_MAX_QUICK_S = {"case1": 6_000.0, "case2": 1_000.0, "case3": 6_000.0, "case4": 6_000.0}
+"""The quick comparison caps the baselines at 6,000 s on the large arenas (the full sweep costs
+minutes of wall time per baseline mission); a baseline not done by then counts as not found."""
+
+
+def default_alpha(scenario: str) -> float:
+    """The scenario's own alpha (``[policy] alpha`` of its TOML)."""
+    from scenarios import load_scenario
+
+    return float(load_scenario(scenario).policy.alpha)
+
+
+def _alphas(case: str) -> list[float]:
+    return sorted({0.4, default_alpha(case)})
+
+
+def _seeds(quick: bool, full: int = 10, small: int = 3) -> str:
+    return f"0-{(small if quick else full) - 1}"
+
+
+def alpha_study(quick: bool = False) -> Sweep:
+    """Study 1: alpha from 0 to 1 on case 2 and case 4, several swarm sizes."""
+    if quick:
+        grids = [
+            SweepGrid(scenarios=["case2"], alphas="0:1:0.2", robots=[2, 5], seeds="0-2"),
+            SweepGrid(
+                scenarios=["case4"], alphas=[0.0, 0.05, 0.1, 0.4, 1.0], robots=[5], seeds="0-1"
+            ),
+        ]
+    else:
+        grids = [
+            SweepGrid(scenarios=["case2"], alphas="0:1:0.1", robots=[1, 2, 4, 6, 10], seeds="0-9"),
+            SweepGrid(
+                scenarios=["case4"],
+                alphas="0:0.1:0.02,0.2:1:0.1",
+                robots=[5, 10],
+                seeds="0-9",
+            ),
+        ]
+    return Sweep(name="alpha" + ("-quick" if quick else ""), study="alpha", grids=grids)
+
+
+def scalability_study(quick: bool = False) -> Sweep:
+    """Study 2: case 4, alpha 0.4 (the paper's) and the default 0.1, 2 to 100 robots."""
+    robots = [2, 5, 10, 20] if quick else [2, 5, 10, 20, 30, 50, 75, 100]
+    grids = [SweepGrid(scenarios=["case4"], alphas=[0.4, None], robots=robots, seeds=_seeds(quick))]
+    return Sweep(name="scalability" + ("-quick" if quick else ""), study="scalability", grids=grids)
+
+
+def comparison_study(quick: bool = False) -> Sweep:
+    """Study 3: Bayes-Swarm (alpha 0.4 and default) against every baseline, 5 robots, 4 cases."""
+    t_max = BASELINE_T_MAX_QUICK_S if quick else BASELINE_T_MAX_S
+    seeds = _seeds(quick)
+    # Alpha 0.4 and the scenario's default, resolved here so that cases 1-3 (default 0.4) do not
+    # run every Bayes-Swarm mission twice.
+    grids = [
+        SweepGrid(scenarios=[case], policies=["bayes-swarm"], alphas=_alphas(case), robots=[5],
+                  seeds=seeds)
+        for case in CASES
+    ]  # fmt: skip
+    grids += [
+        SweepGrid(scenarios=[case], policies=list(BASELINES), robots=[5], seeds=seeds,
+                  t_max_s=t_max[case])
+        for case in CASES
+    ]  # fmt: skip
+    return Sweep(name="comparison" + ("-quick" if quick else ""), study="comparison", grids=grids)
+
+
+def observability_study(quick: bool = False) -> Sweep:
+    """Beyond the paper: case 4, completion time and success against radio range and loss."""
+    ranges = "range=2,5,20" if quick else "range=1,2,5,10,20,50"
+    losses = "loss=0,0.3,0.7" if quick else "loss=0,0.1,0.3,0.5,0.7,0.9"
+    seeds = "0-1" if quick else "0-9"
+    grids = [
+        SweepGrid(scenarios=["case4"], robots=[5], seeds=seeds, fault_grid=[ranges]),
+        SweepGrid(scenarios=["case4"], robots=[5], seeds=seeds, fault_grid=[losses]),
+    ]
+    return Sweep(
+        name="observability" + ("-quick" if quick else ""), study="observability", grids=grids
+    )
+
+
+STUDIES: dict[str, Callable[[bool], Sweep]] = {
+    "alpha": alpha_study,
+    "scalability": scalability_study,
+    "comparison": comparison_study,
+    "observability": observability_study,
+}
+
+
+def study(name: str, quick: bool = False) -> Sweep:
+    """The sweep of a predefined study (see the module docstring).
+
+    Raises:
+        KeyError: unknown study name (the CLI checks names first).
+    """
+    return STUDIES[name](quick)

@@ -1,0 +1,138 @@
+"""Missions end to end: real robots, simulator and virtual clock over real Zenoh sessions."""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing as mp
+import os
+import signal
+
+import pytest
+
+from swarm.mission import run_mission, run_mission_sync, split_robots
+from swarm.results import WALL_TIME_FIELDS, assemble_result
+from tests.swarm.conftest import make_spec
+
+
+def _result(spec, processes=0):
+    return assemble_result(run_mission_sync(spec, processes), processes)
+
+
+def test_split_robots_is_contiguous_and_complete():
+    assert split_robots(5, 2) == [[0, 1, 2], [3, 4]]
+    assert split_robots(5, 3) == [[0, 1], [2, 3], [4]]
+    assert split_robots(2, 5) == [[0], [1]]
+    assert sum(split_robots(17, 4), []) == list(range(17))
+
+
+def test_case2_five_robots_finds_the_source():
+    r = _result(make_spec("case2", robots=5, seed=0))
+    assert r.success and r.reason == "found"
+    assert 0 < r.completion_time_s <= r.t_max_s
+    assert r.found_by in range(5)
+    assert r.lost_robots == []
+    # Every robot decided more than once and shared its observations.
+    assert min(r.decisions) >= 2
+    assert r.messages_sent >= 5 * 2
+    assert r.messages_delivered > 0 and r.messages_dropped == 0
+    assert r.bytes_per_observation_codec == pytest.approx(6.0)
+    assert r.mapping_rmse is not None and r.mapping_rmse < 0.2
+
+
+def test_same_seed_same_result_in_one_process_and_across_processes():
+    base = _result(make_spec("case2", seed=3)).comparable()
+    again = _result(make_spec("case2", seed=3)).comparable()
+    assert again == base
+    for processes in (2, 3):
+        other = _result(make_spec("case2", seed=3), processes).comparable()
+        other.pop("processes")
+        ref = dict(base)
+        ref.pop("processes")
+        assert other == ref, f"result differs with --processes {processes}"
+    assert not (set(base) & WALL_TIME_FIELDS)
+
+
+def test_different_seeds_give_different_missions():
+    a = _result(make_spec("case2", seed=0))
+    b = _result(make_spec("case2", seed=1))
+    assert (a.completion_time_s, a.decisions, a.distance_m) != (
+        b.completion_time_s,
+        b.decisions,
+        b.distance_m,
+    )
+
+
+def test_total_loss_delivers_nothing_and_robots_still_search():
+    r = _result(make_spec("case2", faults=["loss=1.0"]))
+    assert r.messages_delivered == 0
+    assert r.messages_dropped == r.messages_received > 0
+    assert set(r.dropped_by_cause) == {"loss"}
+    assert min(r.decisions) >= 2  # each robot kept deciding alone
+    assert r.distance_m > 0
+
+
+def test_range_limit_drops_grow_as_range_shrinks():
+    wide = _result(make_spec("case2", faults=["range=3.0"]))
+    short = _result(make_spec("case2", faults=["range=0.4"]))
+    assert wide.dropped_by_cause.get("range", 0) == 0
+    assert short.dropped_by_cause.get("range", 0) > 0
+    assert short.messages_delivered < wide.messages_delivered
+
+
+def test_scheduled_crash_loses_the_robot_and_the_mission_goes_on():
+    r = _result(make_spec("case2", faults=["crash=1@8"]))
+    assert r.lost_robots == [1]
+    assert r.reason in ("found", "timeout")
+    # Robot 1 travelled at most 8 s at 0.1 m/s.
+    assert r.distance_per_robot_m[1] <= 0.8 + 1e-9
+    assert r.decisions[1] == 0 or r.decisions[1] <= 2
+    assert all(d >= 2 for i, d in enumerate(r.decisions) if i != 1)
+
+
+def test_scheduled_crash_is_deterministic_across_processes():
+    a = _result(make_spec("case2", faults=["crash=3@15"])).comparable()
+    b = _result(make_spec("case2", faults=["crash=3@15"]), 2).comparable()
+    a.pop("processes")
+    b.pop("processes")
+    assert a == b
+
+
+@pytest.mark.timeout(180)
+async def test_sigkill_of_a_worker_does_not_stop_the_mission():
+    spec = make_spec("case4", robots=6, alpha=0.1, t_max=300.0)
+    killed: list[int] = []
+
+    def progress(t, _counters):
+        if t > 40.0 and not killed:
+            kids = sorted(mp.active_children(), key=lambda p: p.name)
+            if kids:
+                os.kill(kids[0].pid, signal.SIGKILL)
+                killed.append(kids[0].pid)
+
+    out = await asyncio.wait_for(run_mission(spec, 3, progress=progress), 150)
+    r = assemble_result(out, 3)
+    assert killed, "the mission ended before a worker could be killed"
+    # Each worker hosts two consecutive robots: exactly one pair is lost, the others went on.
+    assert r.lost_robots in ([0, 1], [2, 3], [4, 5])
+    assert r.reason in ("found", "timeout")
+    survivors = [i for i in range(6) if i not in r.lost_robots]
+    assert all(r.decisions[i] >= 3 for i in survivors)
+    assert r.t_end_s > 40.0
+
+
+async def test_two_missions_at_once_do_not_interfere():
+    solo = assemble_result(await run_mission(make_spec("case2", seed=5))).comparable()
+    a, b = await asyncio.gather(
+        run_mission(make_spec("case2", seed=5)), run_mission(make_spec("case2", seed=5))
+    )
+    assert assemble_result(a).comparable() == solo
+    assert assemble_result(b).comparable() == solo
+
+
+def test_wall_clock_mission_completes():
+    spec = make_spec("smoke")
+    spec = type(spec)(scenario=spec.scenario, run=spec.run, clock="wall", speed=40.0)
+    r = _result(spec)
+    assert r.clock == "wall"
+    assert r.reason in ("found", "timeout")
+    assert sum(r.decisions) >= 3
