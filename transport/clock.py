@@ -179,12 +179,19 @@ class Participant:
         is the release time (``< t`` if woken by a message) and ``take`` holds every message
         sent before the release. Check ``now() >= t`` to tell why it woke.
 
+        In wall mode a time already past returns at once (real time moves while the caller
+        computes); virtual time never moves on its own, so there a past time is a bug.
+
         Raises:
-            ClockError: ``t < now()`` ("time can't go backwards"), or not started / finished.
+            ClockError: ``t < now()`` in virtual mode ("time can't go backwards"), or not
+                started / finished.
             MissionOver: the mission ended.
             GateTimeout: announced messages did not arrive (a transport bug; loud).
         """
-        t = _check_forward(t, self.now())
+        now = self.now()
+        if self.host.mode == "wall" and isinstance(t, int | float) and t < now:
+            t = now
+        t = _check_forward(t, now)
         if self.host.ended.done():
             raise MissionOver(f"the mission is over ({self.host.end_reason})")
         if self.state in ("new", "done"):
