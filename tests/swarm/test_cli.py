@@ -1,0 +1,117 @@
+"""The `swarm` CLI, driven as a user would: exit codes, stdout, stderr, files."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from swarm.cli import main
+
+
+def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "swarm.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_run_json_prints_exactly_one_object(tmp_path: Path):
+    p = run_cli("run", "case2", "--robots", "5", "--seed", "0", "--json")
+    assert p.returncode == 0, p.stderr
+    result = json.loads(p.stdout)  # exactly one JSON document: json.loads rejects extra data
+    for key in (
+        "scenario", "policy", "robots", "alpha", "seed", "clock", "success",
+        "completion_time_s", "found_by", "t_max_s", "mapping_rmse", "decisions_per_robot",
+        "distance_m", "messages_sent", "messages_delivered", "messages_dropped", "bytes_sent",
+        "bytes_per_observation", "decision_ms_p50", "decision_ms_p95", "wall_time_s", "version",
+    ):
+        assert key in result, key
+    assert result["scenario"] == "case2" and result["robots"] == 5 and result["success"]
+
+
+def test_run_out_and_plot_write_the_files(tmp_path: Path):
+    out = tmp_path / "mission"
+    p = run_cli("run", "smoke", "--out", str(out), "--plot", "--quiet")
+    assert p.returncode == 0, p.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["scenario"] == "smoke"
+    legs = (out / "legs.csv").read_text().splitlines()
+    assert legs[0].startswith("robot,leg,t_start_s")
+    assert len(legs) - 1 == sum(result["decisions"])
+    msgs = (out / "messages.csv").read_text().splitlines()
+    assert msgs[0].startswith("t_send_s,sender,receiver")
+    assert len(msgs) - 1 == result["messages_received"]
+    with Image.open(out / "snapshot.png") as im:
+        assert im.size[0] > 800
+    with Image.open(out / "mission.gif") as im:
+        assert im.n_frames > 10
+    assert "success" in p.stdout  # the summary table
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["run", "cas2"], "unknown scenario 'cas2'"),
+        (["run", "case2", "--alpha", "1.5"], "--alpha: must be a number in [0, 1]"),
+        (["run", "case2", "--robots", "0"], "--robots: must be an integer >= 1"),
+        (["run", "case2", "--fault", "loss=2"], "loss"),
+        (["run", "case2", "--policy", "nope"], "unknown policy 'nope'"),
+        (["run", "case2", "--param", "bogus=1"], "bogus"),
+        (["run", "case2", "--clock", "sundial"], "invalid choice"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, needle, capsys):
+    code = main(args)
+    err = capsys.readouterr().err
+    assert code == 2 if isinstance(code, int) else False
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: ")
+    assert needle in lines[0]
+
+
+def test_usage_errors_exit_2_from_the_console_script():
+    p = run_cli("run", "case2", "--clock", "sundial")
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "usage" not in p.stderr
+
+
+def test_malformed_toml_names_file_and_exits_2(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[arena]\nbounds = [[0, 1], [0, 1]\n')
+    p = run_cli("run", str(bad))
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and "bad.toml" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_invalid_field_value_names_field_and_value(tmp_path: Path):
+    text = (Path(__file__).parents[2] / "scenarios" / "builtin" / "case2.toml").read_text()
+    bad = tmp_path / "slow.toml"
+    bad.write_text(text.replace("speed = 0.1", "speed = -0.1"))
+    p = run_cli("run", str(bad))
+    assert p.returncode == 2
+    assert "slow.toml" in p.stderr and "robots.speed" in p.stderr and "-0.1" in p.stderr
+
+
+def test_scenarios_list_and_show():
+    p = run_cli("scenarios", "--json")
+    names = [s["name"] for s in json.loads(p.stdout)]
+    assert {"case1", "case2", "case3", "case4"} <= set(names)
+    p = run_cli("scenarios", "show", "case4", "--json")
+    info = json.loads(p.stdout)
+    assert len(info["local_maxima"]) == 5
+    assert info["source"]["value"] == pytest.approx(1.40, abs=0.01)
+
+
+def test_policies_lists_bayes_swarm_and_baselines():
+    p = run_cli("policies")
+    names = p.stdout.split()
+    assert {"bayes-swarm", "random-walk", "levy-walk", "exhaustive", "pso"} <= set(names)
