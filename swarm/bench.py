@@ -75,13 +75,9 @@ def bench_mission(repeats: int = 3, sizes: tuple[int, ...] = (5, 10, 20, 50)) ->
     growth = {n: _one_mission("case4", n) for n in sizes}
     return {
         "case2_5_robots_wall_s": statistics.median(m["wall_s"] for m in case2),
-        "case2_5_robots_decision_ms_p50": statistics.median(
-            m["decision_ms_p50"] for m in case2
-        ),
+        "case2_5_robots_decision_ms_p50": statistics.median(m["decision_ms_p50"] for m in case2),
         "case4_20_robots_wall_s": growth[20]["wall_s"] if 20 in growth else None,
-        "case4_20_robots_decision_ms_p50": growth[20]["decision_ms_p50"]
-        if 20 in growth
-        else None,
+        "case4_20_robots_decision_ms_p50": growth[20]["decision_ms_p50"] if 20 in growth else None,
         "case4_growth": {
             str(n): {
                 "wall_s": m["wall_s"],

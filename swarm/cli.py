@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import logging
 import os
@@ -378,10 +379,8 @@ def cmd_hub(args: argparse.Namespace) -> int:
             print(f"hub listening on {', '.join(bus.locators)} (Ctrl-C to stop)", file=sys.stderr)
             await asyncio.Event().wait()
 
-    try:
+    with contextlib.suppress(KeyboardInterrupt):
         _run_async(main())
-    except KeyboardInterrupt:
-        pass
     return 0
 
 

@@ -20,8 +20,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-import numpy as np
-
 from agents.brain.policy import ArenaSpec, MotionSpec
 from agents.policies import make_policy
 from agents.robot import ROBOT_STREAMS, Robot, RobotConfig

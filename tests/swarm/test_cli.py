@@ -27,10 +27,28 @@ def test_run_json_prints_exactly_one_object(tmp_path: Path):
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout)  # exactly one JSON document: json.loads rejects extra data
     for key in (
-        "scenario", "policy", "robots", "alpha", "seed", "clock", "success",
-        "completion_time_s", "found_by", "t_max_s", "mapping_rmse", "decisions_per_robot",
-        "distance_m", "messages_sent", "messages_delivered", "messages_dropped", "bytes_sent",
-        "bytes_per_observation", "decision_ms_p50", "decision_ms_p95", "wall_time_s", "version",
+        "scenario",
+        "policy",
+        "robots",
+        "alpha",
+        "seed",
+        "clock",
+        "success",
+        "completion_time_s",
+        "found_by",
+        "t_max_s",
+        "mapping_rmse",
+        "decisions_per_robot",
+        "distance_m",
+        "messages_sent",
+        "messages_delivered",
+        "messages_dropped",
+        "bytes_sent",
+        "bytes_per_observation",
+        "decision_ms_p50",
+        "decision_ms_p95",
+        "wall_time_s",
+        "version",
     ):
         assert key in result, key
     assert result["scenario"] == "case2" and result["robots"] == 5 and result["success"]

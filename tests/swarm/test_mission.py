@@ -22,7 +22,7 @@ def test_split_robots_is_contiguous_and_complete():
     assert split_robots(5, 2) == [[0, 1, 2], [3, 4]]
     assert split_robots(5, 3) == [[0, 1], [2, 3], [4]]
     assert split_robots(2, 5) == [[0], [1]]
-    assert sum(split_robots(17, 4), []) == list(range(17))
+    assert [i for share in split_robots(17, 4) for i in share] == list(range(17))
 
 
 def test_case2_five_robots_finds_the_source():
