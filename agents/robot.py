@@ -50,7 +50,7 @@ from transport.messages import (
     Plan,
 )
 
-__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "leg_samples"]
+__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "RobotStats", "leg_samples"]
 
 log = logging.getLogger(__name__)
 
