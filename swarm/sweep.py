@@ -67,6 +67,8 @@ log = logging.getLogger(__name__)
 RESULTS_CSV = "results.csv"
 SWEEP_JSON = "sweep.json"
 LOCK_FILE = ".sweep.lock"
+WATCHDOG_GRACE_S = 120.0
+"""The pool's workers are killed when no mission has finished for ``timeout + this``."""
 
 SPEC_COLUMNS = (
     "run_key",
@@ -237,7 +239,8 @@ def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict
     spec = run if isinstance(run, RunSpec) else RunSpec.model_validate(run)
     row = spec_cells(spec)
     try:
-        outcome = run_mission_sync(mission_spec_for(spec), 0, timeout_s=timeout_s)
+        with _alarm(timeout_s):
+            outcome = run_mission_sync(mission_spec_for(spec), 0, timeout_s=timeout_s)
         result = assemble_result(outcome, 0).model_dump(mode="json")
         row.update({k: _cell(v) for k, v in result.items()})
         row["status"] = "ok"
@@ -246,6 +249,36 @@ def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict
         row["error"] = _cell(f"{type(exc).__name__}: {exc}")
     row["row_wall_s"] = _cell(round(time.perf_counter() - t0, 4))
     return row
+
+
+class MissionTimeout(Exception):
+    """A mission ran past the sweep's ``--timeout`` (wall time); recorded as a failed row."""
+
+
+@contextlib.contextmanager
+def _alarm(timeout_s: float) -> Iterator[None]:
+    """Interrupt a mission stuck in computation (which ``asyncio.wait_for`` cannot interrupt)
+    after ``timeout_s`` plus a grace period. Only in the main thread of a process (SIGALRM)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread() or not hasattr(
+        signal, "setitimer"
+    ):
+        yield
+        return
+    limit = timeout_s + 30.0
+
+    def on_alarm(_sig: int, _frame: Any) -> None:
+        raise MissionTimeout(f"mission exceeded the wall-time limit of {timeout_s:g} s")
+
+    old = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, limit)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
 
 
 _LIMITS: list[Any] = []
@@ -415,16 +448,28 @@ def _run_in_pool(todo: list[RunSpec], jobs: int, timeout_s: float, on_row: RowFn
         )
         try:
             futures = {pool.submit(run_one, r.model_dump(), timeout_s): r for r in pending}
-            for fut in cf.as_completed(futures):
-                run = futures[fut]
-                try:
-                    row = fut.result()
-                except cf.process.BrokenProcessPool:
-                    broken.append(run)
+            not_done = set(futures)
+            while not_done:
+                done, not_done = cf.wait(
+                    not_done, timeout=timeout_s + WATCHDOG_GRACE_S, return_when=cf.FIRST_COMPLETED
+                )
+                if not done:
+                    # Every worker is stuck past its own alarm (e.g. in a C call): kill them; the
+                    # pool breaks and the runs it held are retried once.
+                    log.error("no mission finished in %.0f s; killing the workers", timeout_s)
+                    for proc in list(getattr(pool, "_processes", {}).values()):
+                        proc.kill()
                     continue
-                except Exception as exc:  # pickling or similar: the mission never ran
-                    row = {**spec_cells(run), "status": "failed", "error": _cell(repr(exc))}
-                on_row(run, row)
+                for fut in done:
+                    run = futures[fut]
+                    try:
+                        row = fut.result()
+                    except cf.process.BrokenProcessPool:
+                        broken.append(run)
+                        continue
+                    except Exception as exc:  # pickling or similar: the mission never ran
+                        row = {**spec_cells(run), "status": "failed", "error": _cell(repr(exc))}
+                    on_row(run, row)
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise

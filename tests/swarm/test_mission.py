@@ -136,3 +136,20 @@ def test_wall_clock_mission_completes():
     assert r.clock == "wall"
     assert r.reason in ("found", "timeout")
     assert sum(r.decisions) >= 3
+
+
+def _trace(outcome) -> list[tuple]:
+    """The ordered (t_start, robot, leg, start, end) trace of every leg the referee received."""
+    rows = [
+        (t0, robot, k, t1, tuple(a), tuple(b))
+        for robot, track in outcome.simulator.tracks.items()
+        for k, (t0, t1, a, b) in enumerate(track.legs)
+    ]
+    return sorted(rows)
+
+
+def test_whole_leg_trace_is_identical_across_placements():
+    ref = _trace(run_mission_sync(make_spec("case2", seed=1)))
+    assert len(ref) > 20
+    for processes in (1, 3):
+        assert _trace(run_mission_sync(make_spec("case2", seed=1), processes)) == ref
