@@ -119,6 +119,19 @@ def detect_studies(rows: Sequence[Row], meta: dict[str, Any] | None = None) -> l
     return found or ["comparison"]
 
 
+def _plain_log_x(ax, xs: Sequence[float], inf_at: float | None = None) -> None:
+    """Log x axis labelled with the plain values themselves (2, 5, 20), not 2×10⁰; the value
+    ``inf_at`` (where "unlimited" is drawn) is labelled ∞."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator
+
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(FixedLocator(sorted(set(xs))))
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_major_formatter(
+        FuncFormatter(lambda v, _pos: "∞" if inf_at is not None and v == inf_at else f"{v:g}")
+    )
+
+
 def _save(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     fig.savefig(path, dpi=DPI)
@@ -189,8 +202,10 @@ def draw_scalability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
             xs = [n for n, _ in by_n]
             for ax, (_, fn, _) in zip(axes, panels, strict=True):
                 _band(ax, xs, [[fn(r) for r in g] for _, g in by_n], label)
+        sizes = [r["robots"] for r in srows]
         for ax, (ylabel, _, title) in zip(axes, panels, strict=True):
-            ax.set(xlabel="swarm size (robots)", ylabel=ylabel, xscale="log")
+            ax.set(xlabel="swarm size (robots)", ylabel=ylabel)
+            _plain_log_x(ax, sizes)
             ax.set_title(title, fontsize=9)
             ax.grid(alpha=0.3, which="both")
             ax.legend(fontsize=8)
@@ -220,7 +235,7 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
     cell = _group(ok, lambda r: (r["scenario"], policy_label(r)))
     width = 0.8 / len(labels)
     x = np.arange(len(cases))
-    fig = Figure(figsize=(10, 7), layout="constrained")
+    fig = Figure(figsize=(10, 7.5), layout="constrained")
     ax_s, ax_t = fig.subplots(2, 1, sharex=True)
     for k, label in enumerate(labels):
         pos = x - 0.4 + width * (k + 0.5)
@@ -239,14 +254,16 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
     ax_t.set_xlabel("case study")
     for ax in (ax_s, ax_t):
         ax.grid(alpha=0.3, axis="y", which="both")
-    ax_s.legend(fontsize=8, ncols=min(len(labels), 4))
-    fig.suptitle(f"Study 3: comparison, {_distinct(ok, 'robots')} robots ({_seeds_note(ok)})")
+    fig.legend(*ax_s.get_legend_handles_labels(), loc="outside lower center", fontsize=8,
+               ncols=min(len(labels), 6))  # fmt: skip
+    robots = ", ".join(map(str, _distinct(ok, "robots")))
+    fig.suptitle(f"Study 3: comparison, {robots} robots ({_seeds_note(ok)})")
     paths = [_save(fig, out_dir / "comparison.png")]
 
     exh = {c: quartiles(time_to_find(r) for r in cell.get((c, "exhaustive"), []))[0] for c in cases}
     if any(math.isfinite(v) for v in exh.values()):
         others = [lab for lab in labels if lab != "exhaustive"]
-        fig = Figure(figsize=(10, 4), layout="constrained")
+        fig = Figure(figsize=(10, 4.5), layout="constrained")
         ax = fig.subplots()
         w = 0.8 / max(1, len(others))
         for k, label in enumerate(others):
@@ -262,7 +279,8 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
             "median exhaustive completion time / median completion time of the policy", fontsize=9
         )
         ax.grid(alpha=0.3, axis="y", which="both")
-        ax.legend(fontsize=8, ncols=3)
+        fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=8,
+                   ncols=min(len(others) + 1, 6))  # fmt: skip
         paths.append(_save(fig, out_dir / "comparison_speedup.png"))
     return paths
 
@@ -284,13 +302,14 @@ def draw_observability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
             continue
         fig = Figure(figsize=(10, 4), layout="constrained")
         ax_s, ax_t = fig.subplots(1, 2)
-        for label, lrows in sorted(
-            _group(krows, lambda r: (r["scenario"], policy_label(r))).items()
-        ):
+        finite = [v for r in krows if math.isfinite(v := fault_value(r, key))]
+        top = max(finite) * 2 if finite else 1.0  # where "unlimited" is drawn
+        all_x: list[float] = []
+        lines = _group(krows, lambda r: (r["scenario"], policy_label(r)))
+        for label, lrows in sorted(lines.items()):
             by_v = sorted(_group(lrows, lambda r, k=key: fault_value(r, k)).items())
-            finite = [v for v, _ in by_v if math.isfinite(v)]
-            top = max(finite) * 2 if finite else 1.0
             xs = [v if math.isfinite(v) else top for v, _ in by_v]
+            all_x += xs
             name = f"{label[0]}, {label[1]}"
             ax_s.plot(xs, [np.mean([bool(r["success"]) for r in g]) for _, g in by_v],
                       marker="o", label=name)  # fmt: skip
@@ -300,7 +319,7 @@ def draw_observability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
         ax_t.set_title(f"median and quartiles ({CENSORED})", fontsize=9)
         for ax in (ax_s, ax_t):
             if logx:
-                ax.set_xscale("log")
+                _plain_log_x(ax, all_x, inf_at=top)
             ax.grid(alpha=0.3, which="both")
             ax.legend(fontsize=8)
         fig.suptitle(f"Partial observability: {key} ({_seeds_note(krows)})")

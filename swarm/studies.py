@@ -100,7 +100,7 @@ def comparison_study(quick: bool = False) -> Sweep:
 
 def observability_study(quick: bool = False) -> Sweep:
     """Beyond the paper: case 4, completion time and success against radio range and loss."""
-    ranges = "range=2,5,20" if quick else "range=1,2,5,10,20,50"
+    ranges = "range=2,5,20,none" if quick else "range=1,2,5,10,20,50,none"
     losses = "loss=0,0.3,0.7" if quick else "loss=0,0.1,0.3,0.5,0.7,0.9"
     seeds = "0-1" if quick else "0-9"
     grids = [

@@ -244,6 +244,9 @@ def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict
         result = assemble_result(outcome, 0).model_dump(mode="json")
         row.update({k: _cell(v) for k, v in result.items()})
         row["status"] = "ok"
+    except TimeoutError:
+        row["status"] = "failed"
+        row["error"] = f"MissionTimeout: mission exceeded the wall-time limit of {timeout_s:g} s"
     except Exception as exc:  # a crashed mission is data: record it and go on
         row["status"] = "failed"
         row["error"] = _cell(f"{type(exc).__name__}: {exc}")
@@ -637,16 +640,14 @@ def _split_names(text: str) -> list[str]:
 
 
 def _alpha_list(text: str) -> list[float | None]:
+    """``0:1:0.5,default`` -> [0.0, 0.5, 1.0, None] (``default``: the scenario's alpha)."""
     out: list[float | None] = []
-    rest = []
     for part in text.split(","):
         if part.strip() == "default":
             out.append(None)
         else:
-            rest.append(part)
-    if rest:
-        out.extend(parse_float_range(",".join(rest), "--alpha"))
-    return out
+            out.extend(parse_float_range(part, "--alpha"))
+    return list(dict.fromkeys(out))
 
 
 def _params(items: Iterable[str]) -> dict[str, Any]:

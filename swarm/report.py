@@ -1,0 +1,396 @@
+"""``swarm report``: the markdown results report (``docs/results.md``) from sweep directories.
+
+For each sweep directory the report redraws its figures (:func:`swarm.figures.plot_dir`), copies
+them next to the report (``figures/<sweep>_<name>.png``) and writes the tables of its study:
+success rates, median and quartiles of completion time (not found = counted at t_max), the speed-up
+against exhaustive search, the paper's Table 3 numbers side by side, and the measured wall times
+of the sweep sessions. The discussion paragraphs are fixed text in this module; the numbers in
+them come from the rows.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from swarm.figures import (
+    _group,
+    _label_order,
+    _ok,
+    detect_studies,
+    fault_value,
+    plot_dir,
+    policy_label,
+    quartiles,
+    time_to_find,
+)
+from swarm.sweep import load_results, read_meta
+
+__all__ = ["PAPER_TABLE", "build_report", "write_report"]
+
+Row = dict[str, Any]
+
+PAPER_TABLE: dict[str, dict[str, tuple[float | None, str]]] = {
+    "case1": {
+        "bayes-swarm": (246.1, "1/1"),
+        "random-walk": (20_394.0, "1/5"),
+        "exhaustive": (22_174.0, "1/1"),
+    },
+    "case2": {
+        "bayes-swarm": (42.5, "1/1"),
+        "random-walk": (227.6, "5/5"),
+        "exhaustive": (225.3, "1/1"),
+    },
+    "case3": {
+        "bayes-swarm": (260.1, "1/1"),
+        "random-walk": (None, "0/5"),
+        "exhaustive": (22_174.0, "1/1"),
+    },
+    "case4": {
+        "bayes-swarm": (373.2, "1/1"),
+        "random-walk": (None, "0/5"),
+        "exhaustive": (9_163.0, "1/1"),
+    },
+}
+"""Table 3 of Ghassemi & Chowdhury (IDETC 2019): 5 robots, alpha 0.4; (total time s, success).
+Random walk: best of 5 runs. Exhaustive in case 4: the arena split into four quarters."""
+
+
+def _t(x: float) -> str:
+    if x is None or not math.isfinite(x):
+        return "—"
+    return f"{x:,.0f}" if x >= 1000 else f"{x:.1f}"
+
+
+def _med_iqr(rows: Sequence[Row]) -> str:
+    med, q1, q3 = quartiles(time_to_find(r) for r in rows)
+    if not math.isfinite(med):
+        return "—"
+    return f"{_t(med)} [{_t(q1)}–{_t(q3)}]"
+
+
+def _success(rows: Sequence[Row]) -> str:
+    return f"{sum(bool(r['success']) for r in rows)}/{len(rows)}"
+
+
+def _default_alpha(scenario: str) -> float | None:
+    from scenarios import load_scenario
+
+    try:
+        return float(load_scenario(scenario).policy.alpha)
+    except Exception:  # a scenario file that is gone: no default to mark
+        return None
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out
+
+
+# -- sections --------------------------------------------------------------------------------
+
+
+def _comparison(rows: Sequence[Row]) -> list[str]:
+    ok = _ok(rows)
+    cases = sorted({r["scenario"] for r in ok})
+    cell = _group(ok, lambda r: (r["scenario"], policy_label(r)))
+    labels = _label_order(policy_label(r) for r in ok)
+    lines = ["## Study 3: comparison against the baselines", ""]
+    n_robots = sorted({r["robots"] for r in ok})
+    t_limits = _group(ok, lambda r: (r["scenario"], r["policy"] == "bayes-swarm"))
+    lines += [
+        f"{', '.join(map(str, n_robots))} robots. Completion time: median [quartiles] over seeds, "
+        "in seconds of mission time; a mission that did not find the source counts as its time "
+        "limit, so a median at the limit means most seeds failed. Speed-up = median of "
+        "exhaustive search / median of the policy. Paper: Table 3 of the IDETC 2019 paper "
+        "(alpha 0.4, one run; random walk: best of 5).",
+        "",
+    ]
+    limits = []
+    for c in cases:
+        bs = {r["t_max_s"] for r in t_limits.get((c, True), [])}
+        base = {r["t_max_s"] for r in t_limits.get((c, False), [])}
+        limits.append(
+            f"{c}: Bayes-Swarm {', '.join(_t(x) for x in sorted(bs)) or '—'} s, "
+            f"baselines {', '.join(_t(x) for x in sorted(base)) or '—'} s"
+        )
+    lines += ["Time limits: " + "; ".join(limits) + ".", ""]
+    table = []
+    checks = []
+    for c in cases:
+        exh = cell.get((c, "exhaustive"), [])
+        exh_med = quartiles(time_to_find(r) for r in exh)[0]
+        default = _default_alpha(c)
+        for label in labels:
+            group = cell.get((c, label), [])
+            if not group:
+                continue
+            med = quartiles(time_to_find(r) for r in group)[0]
+            speed = exh_med / med if exh and med > 0 else math.nan
+            policy = group[0]["policy"]
+            alpha = group[0]["alpha"]
+            name = label
+            if policy == "bayes-swarm" and default is not None and alpha == default:
+                name += " (default)"
+            paper = PAPER_TABLE.get(c, {}).get(policy)
+            if policy == "bayes-swarm" and alpha != 0.4:
+                paper = None
+            table.append(
+                [
+                    c,
+                    name,
+                    _success(group),
+                    _med_iqr(group),
+                    "—" if not math.isfinite(speed) else f"{speed:.1f}×",
+                    "" if paper is None else _t(paper[0]) if paper[0] else "—",
+                    "" if paper is None else paper[1],
+                ]
+            )
+            if policy == "bayes-swarm" and default is not None and alpha == default and exh:
+                checks.append((c, med, exh_med, speed))
+    lines += _table(
+        [
+            "case",
+            "policy",
+            "success",
+            "completion time (s)",
+            "speed-up vs exhaustive",
+            "paper time (s)",
+            "paper success",
+        ],
+        table,
+    )
+    if checks:
+        lines += ["", "**Acceptance: Bayes-Swarm at the default alpha at least 5× faster than "
+                  "exhaustive search (medians).**", ""]  # fmt: skip
+        for c, med, exh_med, speed in checks:
+            verdict = "yes" if speed >= 5 else "**no**"
+            lines.append(
+                f"- {c}: {_t(med)} s against {_t(exh_med)} s, {speed:.1f}× — {verdict}"
+                + ("" if speed >= 5 else " (see the discussion below)")
+            )
+    return lines
+
+
+def _alpha(rows: Sequence[Row]) -> list[str]:
+    bs = [r for r in _ok(rows) if r["policy"] == "bayes-swarm"]
+    lines = ["## Study 1: the exploitation weight alpha", ""]
+    lines += [
+        "Median completion time in seconds (not found = t_max) and successes, per alpha (rows) "
+        "and swarm size (columns); mapping RMSE median in the figure.",
+        "",
+    ]
+    for scenario, srows in sorted(_group(bs, lambda r: r["scenario"]).items()):
+        sizes = sorted({r["robots"] for r in srows})
+        cells = _group(srows, lambda r: (r["alpha"], r["robots"]))
+        body = []
+        for a in sorted({r["alpha"] for r in srows}):
+            row = [f"{a:g}"]
+            for n in sizes:
+                g = cells.get((a, n), [])
+                med = quartiles(time_to_find(r) for r in g)[0]
+                row.append(f"{_t(med)} ({_success(g)})" if g else "")
+            body.append(row)
+        lines += [f"### {scenario}", ""]
+        lines += _table(["α"] + [f"{n} robots" for n in sizes], body)
+        lines.append("")
+    return lines
+
+
+def _scalability(rows: Sequence[Row]) -> list[str]:
+    lines = ["## Study 2: scalability", ""]
+    body = []
+    for (scenario, label, n), g in sorted(
+        _group(_ok(rows), lambda r: (r["scenario"], policy_label(r), r["robots"])).items()
+    ):
+        rmse = quartiles(r["mapping_rmse"] for r in g)[0]
+        body.append(
+            [
+                scenario,
+                label,
+                str(n),
+                _success(g),
+                _med_iqr(g),
+                f"{quartiles(r['decisions_per_robot'] for r in g)[0]:.1f}",
+                "—" if not math.isfinite(rmse) else f"{rmse:.4f}",
+                f"{quartiles(r['wall_time_s'] for r in g)[0]:.1f}",
+            ]
+        )
+    lines += _table(
+        [
+            "case",
+            "policy",
+            "robots",
+            "success",
+            "completion time (s)",
+            "decisions / robot",
+            "mapping RMSE",
+            "wall time / mission (s)",
+        ],
+        body,
+    )
+    lines += [
+        "",
+        "Knowledge gain per robot (the paper's fourth panel) is not in the result record; the "
+        "figure shows distance per robot instead.",
+    ]
+    return lines
+
+
+def _observability(rows: Sequence[Row]) -> list[str]:
+    lines = ["## Beyond the paper: partial observability", ""]
+    for key, unit in (("range", "radio range (m)"), ("loss", "message loss")):
+        krows = [r for r in _ok(rows) if fault_value(r, key) is not None]
+        if not krows:
+            continue
+        body = []
+        for (label, v), g in sorted(
+            _group(krows, lambda r, k=key: (policy_label(r), fault_value(r, k))).items()
+        ):
+            dropped = quartiles(
+                r["messages_dropped"] / r["messages_received"] if r["messages_received"] else 0.0
+                for r in g
+            )[0]
+            body.append(
+                [
+                    g[0]["scenario"],
+                    label,
+                    "∞" if math.isinf(v) else f"{v:g}",
+                    _success(g),
+                    _med_iqr(g),
+                    f"{dropped:.0%}",
+                ]
+            )
+        lines += _table(
+            ["case", "policy", unit, "success", "completion time (s)", "radio messages dropped"],
+            body,
+        )
+        lines.append("")
+    return lines
+
+
+SECTIONS = {
+    "comparison": _comparison,
+    "alpha": _alpha,
+    "scalability": _scalability,
+    "observability": _observability,
+}
+ORDER = ["comparison", "alpha", "scalability", "observability"]
+
+DISCUSSION = """## Discussion: where our numbers differ from the paper's, and why
+
+- **Cases 1 and 3 are reconstructions.** The paper's case figures are not in its text; our fields
+  are consistent with its description and numbers (docs/scenarios.md), not copies. Compare ratios
+  (speed-up against exhaustive search), not absolute seconds, for these two cases.
+- **Alpha does not transfer between arena sizes.** The paper's Table uses alpha 0.4 everywhere,
+  yet its own Study 1 finds that case 4 needs a small alpha. With our acquisition terms (h in
+  metres, g normalised), alpha 0.4 on the 48 m arena of case 4 tends to trap the swarm on a local
+  peak; the scenario's default alpha (0.1) is the fair setting and is reported separately.
+- **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
+  in equal strips (four quarters for four robots), so its completion time depends on where the
+  source falls along the lanes; the paper reports one run per case.
+- **Censoring.** A mission that does not find the source is counted at its time limit, so medians
+  of a policy that often fails are lower bounds; success rates say how often that happened.
+- **Baselines' time limits** are ours (see the Study 3 table), not the paper's per-case values;
+  quick sweeps cap them lower to finish in minutes, which lowers baseline success rates.
+"""
+
+
+def _wall_rows(dirs: Sequence[Path], metas: list[dict[str, Any]], rows: list[list[Row]]) -> list:
+    body = []
+    for d, meta, rs in zip(dirs, metas, rows, strict=True):
+        sessions = meta.get("sessions", [])
+        wall = sum(s.get("wall_s") or 0.0 for s in sessions)
+        jobs = sorted({s.get("jobs") for s in sessions if s.get("jobs") is not None})
+        ok = [r for r in rs if r.get("status") == "ok"]
+        mission_wall = sum(r["wall_time_s"] or 0.0 for r in ok)
+        name = meta.get("name", d.name)
+        study = meta.get("study")
+        cmd = (
+            f"`swarm sweep --study {study}{' --quick' if name.endswith('-quick') else ''}`"
+            if study and name.startswith(study)
+            else f"`swarm sweep` ({d.name})"
+        )
+        body.append(
+            [
+                name,
+                cmd,
+                f"{len(ok)} ok, {len(rs) - len(ok)} failed",
+                ", ".join(map(str, jobs)) or "—",
+                f"{wall:,.0f}",
+                f"{mission_wall:,.0f}",
+            ]
+        )
+    return body
+
+
+def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "figures") -> str:
+    """The markdown report of the sweeps in ``dirs``; figures are copied into ``figure_dir``.
+
+    Args:
+        dirs: sweep output directories (each with ``results.csv`` and ``sweep.json``).
+        figure_dir: where to copy the figures (created).
+        figure_prefix: how the report links to ``figure_dir`` (relative path).
+    """
+    from swarm.results import package_version
+
+    dirs = [Path(d) for d in dirs]
+    figure_dir.mkdir(parents=True, exist_ok=True)
+    metas = [read_meta(d) or {} for d in dirs]
+    all_rows = [load_results(d) for d in dirs]
+    lines = [
+        "# Results",
+        "",
+        "Generated by `swarm report "
+        + " ".join(d.name for d in dirs)
+        + "` (do not edit by hand: the text lives in `swarm/report.py`). "
+        f"Version {package_version()}, {datetime.now(UTC):%Y-%m-%d}, on a machine with "
+        f"{os.cpu_count()} cores.",
+        "",
+        "## Sweeps and measured wall times",
+        "",
+    ]
+    lines += _table(
+        ["sweep", "command", "missions", "jobs", "sweep wall time (s)", "sum of mission walls (s)"],
+        _wall_rows(dirs, metas, all_rows),
+    )
+    lines.append("")
+    sections: dict[str, list[tuple[Path, list[Row], list[Path]]]] = {}
+    for d, meta, rows in zip(dirs, metas, all_rows, strict=True):
+        figures = plot_dir(d)
+        copied = []
+        for f in figures:
+            target = figure_dir / f"{meta.get('name', d.name)}_{f.name}"
+            shutil.copyfile(f, target)
+            copied.append(target)
+        for study in detect_studies(rows, meta):
+            sections.setdefault(study, []).append((d, rows, copied))
+    for study in ORDER:
+        for _d, rows, figures in sections.get(study, []):
+            lines += SECTIONS[study](rows)
+            lines.append("")
+            for f in figures:
+                lines.append(f"![{f.stem}]({figure_prefix}/{f.name})")
+            lines.append("")
+    lines.append(DISCUSSION)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(dirs: Sequence[Path], output: Path) -> list[Path]:
+    """Write the report to ``output`` and its figures to ``output.parent/figures/``.
+
+    Returns:
+        The files written (the report first).
+    """
+    output = Path(output)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    figure_dir = output.parent / "figures"
+    text = build_report(dirs, figure_dir, "figures")
+    output.write_text(text)
+    return [output, *sorted(figure_dir.glob("*.png"))]

@@ -1,0 +1,115 @@
+"""Study figures and the results report from small synthetic sweeps (no missions run)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.figures import detect_studies, fault_value, plot_dir, quartiles, time_to_find
+from swarm.grid import RunSpec, expand
+from swarm.report import write_report
+from swarm.studies import study
+from swarm.sweep import SWEEP_JSON, ResultsWriter, _cell, load_results, spec_cells
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _fake_row(run: RunSpec, rng: np.random.Generator) -> dict[str, str]:
+    """A plausible ok row for a run: success unless alpha is large on case4."""
+    robots = run.robots or 5
+    alpha = 0.4 if run.alpha is None else run.alpha
+    t_max = run.t_max_s or 700.0
+    success = bool(rng.random() < (0.3 if run.policy == "pso" else 0.9))
+    t = float(rng.uniform(50, 400) * (30 if run.policy == "exhaustive" else 1))
+    result = {
+        "scenario": run.scenario,
+        "policy": run.policy,
+        "robots": robots,
+        "alpha": alpha,
+        "seed": run.seed,
+        "success": success,
+        "completion_time_s": min(t, t_max) if success else None,
+        "t_max_s": t_max,
+        "mapping_rmse": float(rng.uniform(0.01, 0.2)),
+        "decisions_per_robot": float(rng.uniform(10, 40)),
+        "distance_m": float(robots * rng.uniform(10, 40)),
+        "messages_received": 100,
+        "messages_dropped": 10,
+        "wall_time_s": 1.5,
+    }
+    row = spec_cells(run)
+    row.update({k: _cell(v) for k, v in result.items()}, status="ok")
+    return row
+
+
+def _fake_sweep(tmp_path: Path, name: str) -> Path:
+    sweep = study(name, quick=True)
+    out = tmp_path / sweep.name
+    out.mkdir()
+    rng = np.random.default_rng(0)
+    writer = ResultsWriter(out / "results.csv")
+    for run in expand(sweep):
+        writer.write(_fake_row(run, rng))
+    writer.write({**spec_cells(run), "status": "failed", "error": "RuntimeError: boom"})
+    writer.close()
+    meta = {"name": sweep.name, "study": sweep.study, "sessions": [{"wall_s": 12.5, "jobs": 2}]}
+    (out / SWEEP_JSON).write_text(json.dumps(meta))
+    return out
+
+
+EXPECTED = {
+    "alpha": ["alpha_case2.png", "alpha_case4.png"],
+    "scalability": ["scalability_case4.png"],
+    "comparison": ["comparison.png", "comparison_speedup.png"],
+    "observability": ["observability_loss.png", "observability_range.png"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_plot_dir_writes_the_study_figures(tmp_path: Path, name: str) -> None:
+    out = _fake_sweep(tmp_path, name)
+    paths = plot_dir(out)
+    assert sorted(p.name for p in paths) == EXPECTED[name]
+    for p in paths:
+        assert p.parent == out / "figures"
+        data = p.read_bytes()
+        assert data.startswith(PNG) and 5_000 < len(data) < 400_000
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_studies_are_detected_without_sweep_json(tmp_path: Path, name: str) -> None:
+    rows = load_results(_fake_sweep(tmp_path, name))
+    assert name in detect_studies(rows, None)
+
+
+def test_helpers() -> None:
+    assert time_to_find({"success": True, "completion_time_s": 12.0, "t_max_s": 100.0}) == 12.0
+    assert time_to_find({"success": False, "completion_time_s": None, "t_max_s": 100.0}) == 100.0
+    assert quartiles([1, 2, 3, 4, 5]) == (3.0, 2.0, 4.0)
+    assert all(np.isnan(quartiles([])))
+    assert fault_value({"spec_faults": ["loss=0.3", "range=none"]}, "range") == float("inf")
+    assert fault_value({"spec_faults": ["loss=0.3"]}, "loss") == 0.3
+    assert fault_value({"spec_faults": []}, "loss") is None
+
+
+def test_report_has_tables_paper_numbers_and_figures(tmp_path: Path) -> None:
+    dirs = [_fake_sweep(tmp_path, "comparison"), _fake_sweep(tmp_path, "scalability")]
+    out = tmp_path / "docs" / "results.md"
+    written = write_report(dirs, out)
+    text = out.read_text()
+    assert written[0] == out
+    assert "## Study 3: comparison against the baselines" in text
+    assert "## Study 2: scalability" in text
+    assert "22,174" in text and "9,163" in text and "373.2" in text and "0/5" in text
+    assert "bayes-swarm α=0.1 (default)" in text
+    assert "speed-up vs exhaustive" in text and "Acceptance" in text
+    assert "`swarm sweep --study comparison --quick`" in text
+    assert "| 2 | 12 |" in text  # jobs and the measured sweep wall time
+    for line in text.splitlines():
+        if line.startswith("![") and "](" in line:
+            link = line.split("](", 1)[1].rstrip(")")
+            assert (out.parent / link).is_file(), link
+    assert (out.parent / "figures" / "comparison-quick_comparison.png").is_file()
