@@ -17,6 +17,8 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
+from swarm.argtypes import FRACTION, NONNEG_INT, POSITIVE_FLOAT, POSITIVE_INT
+
 __all__ = ["main"]
 
 log = logging.getLogger("swarm")
@@ -32,46 +34,6 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         # One clear line instead of argparse's usage dump; `--help` still shows the usage.
         self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see '{self.prog} --help')\n")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1 (got {text!r})")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})")
-    return v
-
-
-def _unit_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number in [0, 1] (got {text!r})") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be a number in [0, 1] (got {text!r})")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number > 0 (got {text!r})") from None
-    if not v > 0.0 or v != v or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text!r})")
-    return v
 
 
 def _id_range(text: str) -> list[int]:
@@ -96,11 +58,11 @@ def _id_range(text: str) -> list[int]:
 
 def _mission_options(p: argparse.ArgumentParser, *, count_flag: str = "--robots") -> None:
     p.add_argument("scenario", help="built-in name (see 'swarm scenarios') or a .toml path")
-    p.add_argument(count_flag, dest="robots", type=_positive_int, help="swarm size")
-    p.add_argument("--alpha", type=_unit_float, help="Bayes-Swarm exploitation weight in [0, 1]")
-    p.add_argument("--seed", type=_nonneg_int, help="mission seed (default: the scenario's)")
+    p.add_argument(count_flag, dest="robots", type=POSITIVE_INT, help="swarm size")
+    p.add_argument("--alpha", type=FRACTION, help="Bayes-Swarm exploitation weight in [0, 1]")
+    p.add_argument("--seed", type=NONNEG_INT, help="mission seed (default: the scenario's)")
     p.add_argument("--policy", help="search policy (see 'swarm policies')")
-    p.add_argument("--t-max", dest="t_max", type=_positive_float, help="mission time limit, s")
+    p.add_argument("--t-max", dest="t_max", type=POSITIVE_FLOAT, help="mission time limit, s")
     p.add_argument(
         "--param",
         action="append",
@@ -116,7 +78,7 @@ def _mission_options(p: argparse.ArgumentParser, *, count_flag: str = "--robots"
         help="radio fault (repeatable): loss=0.1, range=5, latency=0.2, crash=2@150, ...",
     )
     p.add_argument("--clock", choices=["virtual", "wall"], default="virtual")
-    p.add_argument("--speed", type=_positive_float, default=1.0, help="wall-clock speed-up")
+    p.add_argument("--speed", type=POSITIVE_FLOAT, default=1.0, help="wall-clock speed-up")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -127,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one mission")
     _mission_options(run)
     run.add_argument(
-        "--processes", type=_nonneg_int, default=0, help="worker processes (0: all in this one)"
+        "--processes", type=NONNEG_INT, default=0, help="worker processes (0: all in this one)"
     )
     run.add_argument("--out", type=Path, help="write result.json, legs.csv, messages.csv here")
     run.add_argument("--plot", action="store_true", help="also write snapshot.png and mission.gif")
@@ -144,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="performance figures as JSON")
     bench.add_argument("what", choices=["decision", "transport", "mission", "all"])
     bench.add_argument("--json", action="store_true", help="(always JSON; accepted for clarity)")
-    bench.add_argument("--repeats", type=_positive_int, default=30)
+    bench.add_argument("--repeats", type=POSITIVE_INT, default=30)
 
     hub = sub.add_parser("hub", help="run a Zenoh hub (router) for missions across machines")
     hub.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
@@ -509,8 +471,8 @@ COMMANDS = {
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``swarm`` console script; returns the exit status."""
-    # One BLAS thread per process (parallelism is across robots and processes); set before
-    # numpy is imported so that spawned workers inherit it too.
+    # One BLAS thread per process (parallelism is across robots and processes): spawned
+    # workers and sweep jobs inherit these; in this process threadpoolctl pins it (robot.py).
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     parser = build_parser()

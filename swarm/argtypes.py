@@ -1,0 +1,54 @@
+"""Argument types for the CLI: parse a number and check its range, with one error message form.
+
+``argparse`` turns an ``ArgumentTypeError`` into ``error: swarm run: argument --alpha: must be a
+number in [0, 1] (got '3')``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+
+__all__ = ["FRACTION", "NONNEG_INT", "POSITIVE_FLOAT", "POSITIVE_INT", "number"]
+
+
+def number(
+    kind: type[int] | type[float],
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    expected: str,
+) -> Callable[[str], int | float]:
+    """A parser of ``kind`` values within ``[low, high]`` (``(low, ...`` if ``low_open``).
+
+    Args:
+        kind: ``int`` or ``float``; floats must be finite.
+        low, high: bounds (None: unbounded).
+        low_open: exclude ``low`` itself.
+        expected: what the error says, e.g. ``"an integer >= 1"``.
+    """
+
+    def parse(text: str) -> int | float:
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        ok = value is not None and (kind is int or math.isfinite(value))
+        if ok and low is not None:
+            ok = value > low if low_open else value >= low
+        if ok and high is not None:
+            ok = value <= high
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {expected} (got {text!r})")
+        return value
+
+    parse.__name__ = f"{kind.__name__}_in_range"
+    return parse
+
+
+POSITIVE_INT = number(int, low=1, expected="an integer >= 1")
+NONNEG_INT = number(int, low=0, expected="an integer >= 0")
+FRACTION = number(float, low=0.0, high=1.0, expected="a number in [0, 1]")
+POSITIVE_FLOAT = number(float, low=0.0, low_open=True, expected="a finite number > 0")
