@@ -31,6 +31,7 @@ import msgpack
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from agents.brain.bayes_swarm import arena_gp
 from agents.brain.downsample import downsample
 from agents.brain.gp import GaussianProcess
 from agents.brain.policy import ArenaSpec, DecisionState, MotionSpec, Policy
@@ -197,13 +198,14 @@ class Robot:
         gp = getattr(self.policy, "gp", None)
         if isinstance(gp, GaussianProcess) and gp.fitted:
             return gp
-        X, y, own = self._data()
+        X, y, _ = self._data()
         if len(y) < 2:
             return None
         if self._knowledge_cache is not None and self._knowledge_cache[0] == len(y):
             return self._knowledge_cache[1]
-        keep = downsample(X, 400, self.position, own_mask=own)
-        model = GaussianProcess(arena_size=float(np.max(self.cfg.arena.size)))
+        reach = self.cfg.motion.speed_mps * self.cfg.horizon_s
+        keep = downsample(X, 400, self.position, near_radius_m=2.0 * reach)
+        model = arena_gp(self.cfg.arena, self.cfg.motion)
         model.fit(X[keep], y[keep])
         self._knowledge_cache = (len(y), model)
         return model

@@ -8,7 +8,7 @@ from agents.brain.acquisition import (
     pseudo_inputs,
     source_term,
 )
-from agents.brain.bayes_swarm import BayesSwarmPolicy
+from agents.brain.bayes_swarm import BayesSwarmPolicy, arena_gp
 from agents.brain.downsample import downsample
 from agents.brain.first_decision import first_heading_deg, first_waypoint
 from agents.brain.gp import GaussianProcess, VarianceModel
@@ -24,6 +24,7 @@ __all__ = [
     "MotionSpec",
     "Policy",
     "VarianceModel",
+    "arena_gp",
     "downsample",
     "expected_source",
     "first_heading_deg",

@@ -14,7 +14,38 @@ from agents.brain.gp import GaussianProcess
 from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec
 from transport.rng import keyed_uniform
 
-__all__ = ["BayesSwarmPolicy"]
+__all__ = ["BayesSwarmPolicy", "arena_gp"]
+
+
+def arena_gp(
+    arena: ArenaSpec,
+    motion: MotionSpec,
+    *,
+    min_points_for_mle: int = 30,
+    refit_every: int = 1,
+    prior_length_scale_m: float | None = None,
+) -> GaussianProcess:
+    """The knowledge model's GP with priors and bounds set from the arena and the sampling.
+
+    Prior length-scale a quarter of the arena's shorter side (used until ``min_points_for_mle``
+    points exist); length-scale bounds from two sample spacings to twice the arena diagonal;
+    normalised signal variance 1e-2..1e2; noise variance 1e-6..1.
+    """
+    spacing = motion.speed_mps / motion.sample_rate_hz
+    size = arena.size
+    diag = float(np.hypot(*size))
+    ell0 = float(min(size)) / 4.0 if prior_length_scale_m is None else prior_length_scale_m
+    ell_lo = min(2.0 * spacing, ell0)
+    return GaussianProcess(
+        length_scale=ell0,
+        signal_var=1.0,
+        noise_var=1e-4,
+        length_scale_bounds=(ell_lo, max(2.0 * diag, ell0)),
+        signal_var_bounds=(1e-2, 1e2),
+        noise_var_bounds=(1e-6, 1.0),
+        min_points_for_mle=min_points_for_mle,
+        refit_every=refit_every,
+    )
 
 
 class BayesSwarmPolicy:
@@ -78,20 +109,12 @@ class BayesSwarmPolicy:
         self.n_radii = int(n_radii)
         self.grid_size = int(grid_size)
         self.near_radius_factor = float(near_radius_factor)
-        spacing = motion.speed_mps / motion.sample_rate_hz
-        size = arena.size
-        diag = float(np.hypot(*size))
-        ell0 = float(min(size)) / 4.0 if prior_length_scale_m is None else prior_length_scale_m
-        ell_lo = min(2.0 * spacing, ell0)
-        self.gp = GaussianProcess(
-            length_scale=ell0,
-            signal_var=1.0,
-            noise_var=1e-4,
-            length_scale_bounds=(ell_lo, max(2.0 * diag, ell0)),
-            signal_var_bounds=(1e-2, 1e2),
-            noise_var_bounds=(1e-6, 1.0),
+        self.gp = arena_gp(
+            arena,
+            motion,
             min_points_for_mle=min_points_for_mle,
             refit_every=refit_every,
+            prior_length_scale_m=prior_length_scale_m,
         )
         self.x_star_: np.ndarray | None = None
 

@@ -153,3 +153,14 @@ def test_whole_leg_trace_is_identical_across_placements():
     assert len(ref) > 20
     for processes in (1, 3):
         assert _trace(run_mission_sync(make_spec("case2", seed=1), processes)) == ref
+
+
+@pytest.mark.parametrize("policy", ["random-walk", "levy-walk", "exhaustive", "pso"])
+def test_baselines_run_through_the_same_runtime_and_referee(policy):
+    r = _result(make_spec("smoke", policy=policy, seed=2))
+    assert r.policy == policy
+    assert min(r.decisions) >= 2 and r.distance_m > 0
+    assert r.messages_delivered > 0
+    # Every robot answers the knowledge query with a GP of its data, even without a model of
+    # its own, so the mapping error exists for every policy.
+    assert r.mapping_rmse is not None and all(v is not None for v in r.mapping_rmse_per_robot)
