@@ -59,6 +59,7 @@ RADIO = "radio"
 LEG = "sim/leg"
 END = "sim/end"
 ROBOT_STREAMS = (RADIO, END)
+MIN_LEG_M = 1e-6  # a shorter leg is a stay: the robot holds position for one sample period
 MAX_REPORT_EVENTS = 200_000  # message-log rows a robot keeps for the --out message log
 
 
@@ -324,6 +325,11 @@ class Robot:
             self._broadcast(waypoint, new_X, new_y, k)
             dist = float(np.linalg.norm(waypoint - self.position))
             t1 = t0 + dist / cfg.motion.speed_mps
+            if dist < MIN_LEG_M:
+                # A policy that asks to stay put holds position for one sample period: virtual
+                # time must advance, or a zero-length leg would be decided again forever.
+                waypoint = self.position.copy()
+                dist, t1 = 0.0, t0 + 1.0 / cfg.motion.sample_rate_hz
             start = self.position.copy()
             self._legs.append((t0, t1, start, waypoint.copy()))
             self.p.publish(

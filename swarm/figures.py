@@ -233,6 +233,7 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
     cases = _distinct(ok, "scenario")
     labels = _label_order(policy_label(r) for r in ok)
     cell = _group(ok, lambda r: (r["scenario"], policy_label(r)))
+    color = {label: f"C{k % 10}" for k, label in enumerate(labels)}  # same in both figures
     width = 0.8 / len(labels)
     x = np.arange(len(cases))
     fig = Figure(figsize=(10, 7.5), layout="constrained")
@@ -243,9 +244,9 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
                 for c in cases]  # fmt: skip
         stats = np.array([quartiles(time_to_find(r) for r in cell.get((c, label), []))
                           for c in cases])  # fmt: skip
-        ax_s.bar(pos, succ, width, label=label)
+        ax_s.bar(pos, succ, width, label=label, color=color[label])
         err = np.vstack([stats[:, 0] - stats[:, 1], stats[:, 2] - stats[:, 0]])
-        ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, label=label)
+        ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, label=label, color=color[label])
     ax_s.set(ylabel="success rate", ylim=(0, 1.05))
     ax_s.set_title("fraction of seeds that found the source within t_max", fontsize=9)
     ax_t.set(ylabel="completion time (s, log)", yscale="log")
@@ -270,13 +271,15 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
             pos = x - 0.4 + w * (k + 0.5)
             ratio = [exh[c] / quartiles(time_to_find(r) for r in cell.get((c, label), []))[0]
                      for c in cases]  # fmt: skip
-            ax.bar(pos, ratio, w, label=label)
+            ax.bar(pos, ratio, w, label=label, color=color[label])
         ax.axhline(1.0, color="0.3", linewidth=0.8)
         ax.axhline(5.0, color="tab:red", linestyle=":", linewidth=1, label="5x (paper's claim)")
         ax.set(ylabel="speed-up vs exhaustive (×, log)", yscale="log", xlabel="case study")
         ax.set_xticks(x, cases)
         ax.set_title(
-            "median exhaustive completion time / median completion time of the policy", fontsize=9
+            "median exhaustive completion time / median completion time of the policy "
+            "(an upper bound where the policy mostly failed)",
+            fontsize=9,
         )
         ax.grid(alpha=0.3, axis="y", which="both")
         fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", fontsize=8,

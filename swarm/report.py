@@ -67,11 +67,28 @@ def _t(x: float) -> str:
     return f"{x:,.0f}" if x >= 1000 else f"{x:.1f}"
 
 
+def _censored(rows: Sequence[Row]) -> bool:
+    """True if the median completion time is a time limit (at least half the seeds not found)."""
+    return bool(rows) and 2 * sum(not r["success"] for r in rows) >= len(rows)
+
+
 def _med_iqr(rows: Sequence[Row]) -> str:
     med, q1, q3 = quartiles(time_to_find(r) for r in rows)
     if not math.isfinite(med):
         return "—"
-    return f"{_t(med)} [{_t(q1)}–{_t(q3)}]"
+    return f"{'≥ ' if _censored(rows) else ''}{_t(med)} [{_t(q1)}–{_t(q3)}]"
+
+
+def _speedup(exh: Sequence[Row], rows: Sequence[Row]) -> str:
+    """Median exhaustive time / median time; ≤ or ≥ where a median is only a bound."""
+    e = quartiles(time_to_find(r) for r in exh)[0]
+    m = quartiles(time_to_find(r) for r in rows)[0]
+    if not (exh and rows and math.isfinite(e) and math.isfinite(m) and m > 0):
+        return "—"
+    lo, hi = _censored(exh), _censored(rows)  # exhaustive time a lower bound / policy's too
+    if lo and hi:
+        return "—"
+    return f"{'≥ ' if lo else '≤ ' if hi else ''}{e / m:.1f}×"
 
 
 def _success(rows: Sequence[Row]) -> str:
@@ -133,6 +150,7 @@ def _comparison(rows: Sequence[Row]) -> list[str]:
                 continue
             med = quartiles(time_to_find(r) for r in group)[0]
             speed = exh_med / med if exh and med > 0 else math.nan
+            speed_text = "1.0×" if label == "exhaustive" else _speedup(exh, group)
             policy = group[0]["policy"]
             alpha = group[0]["alpha"]
             name = label
@@ -141,19 +159,26 @@ def _comparison(rows: Sequence[Row]) -> list[str]:
             paper = PAPER_TABLE.get(c, {}).get(policy)
             if policy == "bayes-swarm" and alpha != 0.4:
                 paper = None
+            paper_exh = PAPER_TABLE.get(c, {}).get("exhaustive", (None, ""))[0]
+            paper_speed = (
+                f"{paper_exh / paper[0]:.1f}×"
+                if paper is not None and paper[0] and paper_exh and policy != "exhaustive"
+                else ""
+            )
             table.append(
                 [
                     c,
                     name,
                     _success(group),
                     _med_iqr(group),
-                    "—" if not math.isfinite(speed) else f"{speed:.1f}×",
+                    speed_text,
                     "" if paper is None else _t(paper[0]) if paper[0] else "—",
                     "" if paper is None else paper[1],
+                    paper_speed,
                 ]
             )
             if policy == "bayes-swarm" and default is not None and alpha == default and exh:
-                checks.append((c, med, exh_med, speed))
+                checks.append((c, group, exh, speed))
     lines += _table(
         [
             "case",
@@ -163,17 +188,20 @@ def _comparison(rows: Sequence[Row]) -> list[str]:
             "speed-up vs exhaustive",
             "paper time (s)",
             "paper success",
+            "paper speed-up",
         ],
         table,
     )
     if checks:
         lines += ["", "**Acceptance: Bayes-Swarm at the default alpha at least 5× faster than "
                   "exhaustive search (medians).**", ""]  # fmt: skip
-        for c, med, exh_med, speed in checks:
-            verdict = "yes" if speed >= 5 else "**no**"
+        for c, group, exh, speed in checks:
+            ok = speed >= 5 and not _censored(group)
+            verdict = "yes" if ok else "**no**"
             lines.append(
-                f"- {c}: {_t(med)} s against {_t(exh_med)} s, {speed:.1f}× — {verdict}"
-                + ("" if speed >= 5 else " (see the discussion below)")
+                f"- {c}: {_med_iqr(group)} s against {_med_iqr(exh)} s, "
+                f"{_speedup(exh, group)} — {verdict}"
+                + ("" if ok else " (see the discussion below)")
             )
     return lines
 
@@ -293,8 +321,13 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   metres, g normalised), alpha 0.4 on the 48 m arena of case 4 tends to trap the swarm on a local
   peak; the scenario's default alpha (0.1) is the fair setting and is reported separately.
 - **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
-  in equal strips (four quarters for four robots), so its completion time depends on where the
-  source falls along the lanes; the paper reports one run per case.
+  in equal strips, one per robot (four quarters for four robots; five robots get five strips), so
+  its completion time depends on where the source falls along the lanes of its strip, and it is
+  the same for every seed. The paper's 22,174 s on cases 1 and 3 is far longer than a five-strip
+  sweep needs to reach a source at (15, -18); the paper does not describe its layout beyond case
+  4's quarters, so the speed-ups on cases 1 and 3 are not comparable to its ~90×. On case 2
+  (2.4 m arena) every strip is only a few lanes wide and exhaustive search is quick; there the
+  5× margin is tight in the paper too (225.3 / 42.5 = 5.3×).
 - **Censoring.** A mission that does not find the source is counted at its time limit, so medians
   of a policy that often fails are lower bounds; success rates say how often that happened.
 - **Baselines' time limits** are ours (see the Study 3 table), not the paper's per-case values;
@@ -312,11 +345,13 @@ def _wall_rows(dirs: Sequence[Path], metas: list[dict[str, Any]], rows: list[lis
         mission_wall = sum(r["wall_time_s"] or 0.0 for r in ok)
         name = meta.get("name", d.name)
         study = meta.get("study")
-        cmd = (
-            f"`swarm sweep --study {study}{' --quick' if name.endswith('-quick') else ''}`"
-            if study and name.startswith(study)
-            else f"`swarm sweep` ({d.name})"
-        )
+        commands = [s["command"] for s in sessions if s.get("command")]
+        if commands:
+            cmd = f"`{commands[-1]}`"
+        elif study and name.startswith(study):
+            cmd = f"`swarm sweep --study {study}{' --quick' if name.endswith('-quick') else ''}`"
+        else:
+            cmd = f"`swarm sweep` ({d.name})"
         body.append(
             [
                 name,
@@ -360,6 +395,16 @@ def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "f
         ["sweep", "command", "missions", "jobs", "sweep wall time (s)", "sum of mission walls (s)"],
         _wall_rows(dirs, metas, all_rows),
     )
+    lines += [
+        "",
+        "Sweep wall time: all sessions of the sweep (`sweep.json`), start-up included; sum of "
+        "mission walls: the missions' own `wall_time_s`, whose ratio to the sweep wall time shows "
+        "the parallel speed-up.",
+    ]
+    for d, meta in zip(dirs, metas, strict=True):
+        for sess in meta.get("sessions", []):
+            if sess.get("note"):
+                lines += ["", f"Note on {meta.get('name', d.name)}: {sess['note']}."]
     lines.append("")
     sections: dict[str, list[tuple[Path, list[Row], list[Path]]]] = {}
     for d, meta, rows in zip(dirs, metas, all_rows, strict=True):
@@ -375,6 +420,11 @@ def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "f
         for _d, rows, figures in sections.get(study, []):
             lines += SECTIONS[study](rows)
             lines.append("")
+            failed = [r for r in rows if r.get("status") != "ok"]
+            if failed:
+                lines += [f"Failed rows, left out of the tables and figures ({len(failed)}):", ""]
+                lines += [f"- `{r['run_key']}`: {r['error']}" for r in failed]
+                lines.append("")
             for f in figures:
                 lines.append(f"![{f.stem}]({figure_prefix}/{f.name})")
             lines.append("")

@@ -31,8 +31,9 @@ BASELINE_T_MAX_S = {"case1": 60_000.0, "case2": 5_000.0, "case3": 60_000.0, "cas
 50,000 / 60,000 / 60,000 s; exhaustive search needs up to ~47,000 s to sweep a 48 m arena in five
 strips with lanes 0.1 m apart, so the large arenas get 60,000 s."""
 BASELINE_T_MAX_QUICK_S = {"case1": 6_000.0, "case2": 1_000.0, "case3": 6_000.0, "case4": 6_000.0}
-"""The quick comparison caps the baselines at 6,000 s on the large arenas (the full sweep costs
-minutes of wall time per baseline mission); a baseline not done by then counts as not found."""
+"""The quick comparison caps random walk, Levy walk and PSO at 6,000 s on the large arenas (at
+the full limit one such mission costs minutes of wall time); a baseline not done by then counts as
+not found. Exhaustive search keeps its full limit (it is the yardstick of the speed-up)."""
 
 
 def default_alpha(scenario: str) -> float:
@@ -90,11 +91,14 @@ def comparison_study(quick: bool = False) -> Sweep:
                   seeds=seeds)
         for case in CASES
     ]  # fmt: skip
-    grids += [
-        SweepGrid(scenarios=[case], policies=list(BASELINES), robots=[5], seeds=seeds,
-                  t_max_s=t_max[case])
-        for case in CASES
-    ]  # fmt: skip
+    # Exhaustive search is deterministic and the yardstick of the speed-up, so even the quick
+    # version gives it the full time limit; the other baselines are capped in the quick version.
+    capped = [p for p in BASELINES if p != "exhaustive"]
+    for case in CASES:
+        grids.append(SweepGrid(scenarios=[case], policies=capped, robots=[5], seeds=seeds,
+                               t_max_s=t_max[case]))  # fmt: skip
+        grids.append(SweepGrid(scenarios=[case], policies=["exhaustive"], robots=[5], seeds=seeds,
+                               t_max_s=BASELINE_T_MAX_S[case]))  # fmt: skip
     return Sweep(name="comparison" + ("-quick" if quick else ""), study="comparison", grids=grids)
 
 

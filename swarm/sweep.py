@@ -25,6 +25,7 @@ import json
 import logging
 import multiprocessing
 import os
+import shlex
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -538,6 +539,7 @@ def run_sweep(
     extend: bool = False,
     retry_failed: bool = False,
     timeout_s: float = 3600.0,
+    command: str | None = None,
 ) -> SweepSummary:
     """Run every mission of ``sweep`` not yet in ``out_dir/results.csv``.
 
@@ -549,6 +551,7 @@ def run_sweep(
         extend: allow adding grids to a directory holding another sweep.
         retry_failed: run the ``failed`` rows again (their old rows are removed first).
         timeout_s: wall-time limit of one mission.
+        command: the command line, recorded with the session in ``sweep.json``.
 
     Returns:
         A :class:`SweepSummary` of this session.
@@ -586,6 +589,7 @@ def run_sweep(
             "cpu_count": os.cpu_count(),
             "missions": len(todo),
             "wall_s": None,
+            "command": command,
         }
         meta = {
             "name": sweep.name,
@@ -724,6 +728,28 @@ def _default_out(args: argparse.Namespace, sweep: Sweep) -> Path:
     return Path("runs") / f"sweep-{sweep.study or sweep.name}{suffix}"
 
 
+def _command_line() -> str | None:
+    """This process's ``swarm sweep ...`` command line, if it was started as one."""
+    if Path(sys.argv[0]).name in ("swarm", "cli.py") and sys.argv[1:2] == ["sweep"]:
+        return "swarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    return None
+
+
+def check_runs(runs: Iterable[RunSpec]) -> None:
+    """Build the mission spec of one run per distinct setting (all but the seed), so that a bad
+    scenario, policy, parameter or fault is one error before any process starts.
+
+    Raises:
+        ScenarioError, PolicyError, ConfigError: as :func:`mission_spec_for`.
+    """
+    seen = set()
+    for r in runs:
+        setting = r.model_copy(update={"seed": 0, "run_key": ""}).model_dump_json()
+        if setting not in seen:
+            seen.add(setting)
+            mission_spec_for(r)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
     runs = expand(sweep)
@@ -733,10 +759,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(r.run_key)
         print(f"{len(runs)} missions -> {out}", file=sys.stderr)
         return 0
-    for r in runs:  # fail fast on a bad fault flag, before any process starts
-        from transport.faults import parse_fault_args
-
-        parse_fault_args(r.faults)
+    check_runs(runs)
     print(f"sweep {sweep.name}: {len(runs)} missions -> {out}/{RESULTS_CSV}", file=sys.stderr)
     s = run_sweep(
         sweep,
@@ -746,6 +769,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         extend=args.extend,
         retry_failed=args.retry_failed,
         timeout_s=args.timeout,
+        command=_command_line(),
     )
     print(
         f"{s.ran} run, {s.skipped} already done, {s.failed} failed, {s.wall_s:.1f} s wall",

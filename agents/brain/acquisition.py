@@ -194,10 +194,10 @@ def maximize_acquisition(
     round), each scored at ``refine_radii`` radii. Every candidate satisfies both constraints by
     construction.
 
-    No standing still: if the best step is shorter than ``min_step_m`` and x̄* is not within
-    reach farther than ``near_source_m``, the robot takes the exploratory step: the end point of
-    the full-length ray (length ≥ ``min_step_m``) with the largest g, ties to the lowest angle
-    index.
+    No standing still: if the best step is shorter than ``min_step_m`` and is not the final
+    approach onto a reachable x̄* (farther than ``near_source_m``), the robot takes the
+    exploratory step: the end point of the full-length ray (length ≥ ``min_step_m``) with the
+    largest g, ties to the lowest angle index.
     """
     position = arena.clip(np.asarray(position, dtype=np.float64))
     x_star = np.asarray(x_star, dtype=np.float64)
@@ -236,8 +236,11 @@ def maximize_acquisition(
     value, wp, hv, gv = best
     step = float(np.hypot(*(wp - position)))
     star_reachable = d_star <= reach_m + 1e-12 and d_star > near_source_m
+    # A short step is allowed only when it is the final approach onto a reachable x̄* (the last
+    # centimetres); any other short step is standing still (at α = 0 it looped forever).
+    onto_star = star_reachable and float(np.hypot(*(wp - x_star))) <= near_source_m
     exploratory = False
-    if step < min_step_m and not star_reachable:
+    if step < min_step_m and not onto_star:
         full = np.where(lengths[:n_rays] >= min_step_m)[0]
         if full.size:
             jj = int(full[np.argmax(g[full, -1])])

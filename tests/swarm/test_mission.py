@@ -164,3 +164,14 @@ def test_baselines_run_through_the_same_runtime_and_referee(policy):
     # Every robot answers the knowledge query with a GP of its data, even without a model of
     # its own, so the mapping error exists for every policy.
     assert r.mapping_rmse is not None and all(v is not None for v in r.mapping_rmse_per_robot)
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("name", ["smoke", "case2"])
+def test_pure_exploration_never_stands_still(name):
+    # alpha = 0 once produced zero-length legs decided again and again at one virtual instant.
+    out = run_mission_sync(make_spec(name, alpha=0.0, seed=0))
+    r = assemble_result(out)
+    assert r.reason in ("found", "timeout")
+    for track in out.simulator.tracks.values():
+        assert all(t1 > t0 for t0, t1, _a, _b in track.legs)

@@ -319,3 +319,12 @@ def test_import_has_no_side_effects() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
     )
     assert out.stdout.split() == ["None", "False"]
+
+
+def test_cli_checks_every_setting_before_running(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["sweep", "--scenario", "smoke", "--param", "no_such_param=1", "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert "no_such_param" in capsys.readouterr().err
+    assert not (tmp_path / RESULTS_CSV).exists()
