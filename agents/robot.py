@@ -127,6 +127,8 @@ class RobotStats:
     events: list[tuple] = field(default_factory=list)
     crashed: bool = False
     field_errors: int = 0
+    gain_sum: float = 0.0  # knowledge-gain term g of the chosen waypoints (decisions after Alg. 1)
+    gain_count: int = 0
 
 
 def leg_samples(
@@ -257,6 +259,7 @@ class Robot:
             "events": [list(e) for e in s.events],
             "crashed": s.crashed,
             "field_errors": s.field_errors,
+            "knowledge_gain_mean": s.gain_sum / s.gain_count if s.gain_count else None,
             "n_obs": len(y),
             "n_own_obs": int(own.sum()) if len(own) else 0,
             "position": [float(v) for v in self.position],
@@ -526,6 +529,10 @@ class Robot:
         decision = self.policy.decide(state)
         self.stats.decision_ms.append((time.perf_counter() - t_start) * 1e3)
         self.stats.decisions += 1
+        gain = decision.info.get("g")
+        if k > 0 and gain is not None and math.isfinite(gain):
+            self.stats.gain_sum += float(gain)
+            self.stats.gain_count += 1
         wp = np.asarray(decision.waypoint, dtype=float)
         wp = self.cfg.arena.clip(wp)
         reach = self.cfg.motion.speed_mps * horizon

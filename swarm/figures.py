@@ -6,7 +6,7 @@ varying columns) and draws each into ``DIR/figures/``:
 - ``alpha_<scenario>.png`` (Study 1): completion time and mapping RMSE against alpha, one line per
   swarm size;
 - ``scalability_<scenario>.png`` (Study 2): completion time, decisions per robot, mapping RMSE and
-  distance per robot against swarm size, one line per alpha;
+  knowledge gain per robot against swarm size, one line per alpha;
 - ``comparison.png`` and ``comparison_speedup.png`` (Study 3): success rate and completion time per
   policy per case (log scale), and the speed-up against exhaustive search;
 - ``observability_range.png``, ``observability_loss.png``: success and completion time against
@@ -185,13 +185,20 @@ def draw_alpha(rows: Sequence[Row], out_dir: Path) -> list[Path]:
 # -- Study 2 ---------------------------------------------------------------------------------
 
 
+def _gain(r: Row) -> float:
+    # Mean over robots of the knowledge-gain term g of their chosen waypoints (NaN when the
+    # policy has no g, e.g. baselines, or the CSV predates the column).
+    g = r.get("knowledge_gain_mean")
+    return float("nan") if g is None else float(g)
+
+
 def draw_scalability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
-    """Completion time, decisions/robot, mapping RMSE, distance/robot against swarm size."""
+    """Completion time, decisions/robot, mapping RMSE, knowledge gain/robot against swarm size."""
     panels = [
         ("completion time (s)", time_to_find, f"completion time ({CENSORED})"),
         ("decisions per robot", lambda r: r["decisions_per_robot"], "decisions per robot"),
         ("mapping RMSE (signal units)", lambda r: r["mapping_rmse"], "mapping error"),
-        ("distance per robot (m)", lambda r: r["distance_m"] / r["robots"], "distance per robot"),
+        ("mean knowledge gain ḡ per robot", _gain, "knowledge gain per robot (paper: ḡ)"),
     ]
     paths = []
     for scenario, srows in sorted(_group(_ok(rows), lambda r: r["scenario"]).items()):

@@ -76,6 +76,7 @@ class MissionResult(BaseModel):
     startup_s: float
     wall_time_s: float
     version: str
+    knowledge_gain_mean: float | None = None
 
     def comparable(self) -> dict[str, Any]:
         """The fields that must repeat exactly for a seeded mission (wall times removed)."""
@@ -105,6 +106,7 @@ def assemble_result(out: MissionOutcome, processes: int = 0) -> MissionResult:
     bytes_sent = sum(int(r.get("radio_bytes_sent", 0)) for r in reps)
     obs_sent = sum(int(r.get("observations_sent", 0)) for r in reps)
     codec = Codec(s.arena.bounds, compact=True)
+    gains = [r["knowledge_gain_mean"] for r in reps if r.get("knowledge_gain_mean") is not None]
     ev_s = out.coordinator.get("events_per_s")
     return MissionResult(
         scenario=s.name,
@@ -152,4 +154,5 @@ def assemble_result(out: MissionOutcome, processes: int = 0) -> MissionResult:
         startup_s=float(out.startup_s),
         wall_time_s=float(out.wall_time_s),
         version=package_version(),
+        knowledge_gain_mean=float(np.mean(gains)) if gains else None,
     )

@@ -129,6 +129,7 @@ RESULT_COLUMNS = (
     "startup_s",
     "wall_time_s",
     "version",
+    "knowledge_gain_mean",
 )
 """The fields of :class:`swarm.results.MissionResult`, in its order (empty in a failed row)."""
 

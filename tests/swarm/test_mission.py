@@ -37,6 +37,8 @@ def test_case2_five_robots_finds_the_source():
     assert r.messages_delivered > 0 and r.messages_dropped == 0
     assert r.bytes_per_observation_codec == pytest.approx(6.0)
     assert r.mapping_rmse is not None and r.mapping_rmse < 0.2
+    # g is the normalised mean latent std along the path: in (0, 1].
+    assert 0.0 < r.knowledge_gain_mean <= 1.0
 
 
 def test_same_seed_same_result_in_one_process_and_across_processes():
@@ -164,6 +166,7 @@ def test_baselines_run_through_the_same_runtime_and_referee(policy):
     # Every robot answers the knowledge query with a GP of its data, even without a model of
     # its own, so the mapping error exists for every policy.
     assert r.mapping_rmse is not None and all(v is not None for v in r.mapping_rmse_per_robot)
+    assert r.knowledge_gain_mean is None  # no acquisition, no g
 
 
 @pytest.mark.timeout(60)
