@@ -34,6 +34,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from swarm.argtypes import NONNEG_INT, POSITIVE_FLOAT
 from swarm.grid import (
     RunSpec,
     Sweep,
@@ -798,26 +799,6 @@ def plot_dir(path: str | Path) -> list[Path]:
     return _plot_dir(Path(path))
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0 (got {text!r})")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number > 0 (got {text!r})") from None
-    if not 0.0 < v < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text!r})")
-    return v
-
-
 def add_parser(sub: Any) -> None:
     """Add ``swarm sweep`` and ``swarm report`` to the CLI's subparsers."""
     p = sub.add_parser(
@@ -837,7 +818,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--alpha", help="alphas: 0:1:0.1, 0,0.4 or 'default' (the scenario's)")
     p.add_argument("--robots", help="swarm sizes: 2,5,10 or 2:20:2 (default: the scenario's)")
     p.add_argument("--seeds", help="seeds: 0-9 or 0,3,7 (default 0)")
-    p.add_argument("--t-max", dest="t_max", type=_positive_float, help="mission time limit, s")
+    p.add_argument("--t-max", dest="t_max", type=POSITIVE_FLOAT, help="mission time limit, s")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument(
         "--fault",
@@ -855,12 +836,12 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--jobs",
-        type=_nonneg_int,
+        type=NONNEG_INT,
         default=None,
         help="worker processes (default: all cores; 0: in this process)",
     )
     p.add_argument("--out", type=Path, help="output directory (default runs/sweep-NAME)")
-    p.add_argument("--timeout", type=_positive_float, default=3600.0, help="per mission, s")
+    p.add_argument("--timeout", type=POSITIVE_FLOAT, default=3600.0, help="per mission, s")
     p.add_argument("--extend", action="store_true", help="add this grid to DIR's sweep")
     p.add_argument("--retry-failed", action="store_true", help="run DIR's failed rows again")
     p.add_argument("--dry-run", action="store_true", help="print the run keys and stop")
