@@ -238,6 +238,7 @@ def _scalability(rows: Sequence[Row]) -> list[str]:
         _group(_ok(rows), lambda r: (r["scenario"], policy_label(r), r["robots"])).items()
     ):
         rmse = quartiles(r["mapping_rmse"] for r in g)[0]
+        gain = quartiles(r.get("knowledge_gain_mean") for r in g)[0]
         body.append(
             [
                 scenario,
@@ -247,6 +248,7 @@ def _scalability(rows: Sequence[Row]) -> list[str]:
                 _med_iqr(g),
                 f"{quartiles(r['decisions_per_robot'] for r in g)[0]:.1f}",
                 "—" if not math.isfinite(rmse) else f"{rmse:.4f}",
+                "—" if not math.isfinite(gain) else f"{gain:.4f}",
                 f"{quartiles(r['wall_time_s'] for r in g)[0]:.1f}",
             ]
         )
@@ -259,14 +261,16 @@ def _scalability(rows: Sequence[Row]) -> list[str]:
             "completion time (s)",
             "decisions / robot",
             "mapping RMSE",
+            "knowledge gain ḡ",
             "wall time / mission (s)",
         ],
         body,
     )
     lines += [
         "",
-        "Knowledge gain per robot (the paper's fourth panel) is not in the result record; the "
-        "figure shows distance per robot instead.",
+        "Knowledge gain ḡ: per robot, the mean of the knowledge-gain term g (normalised path-mean "
+        "σ, in [0, 1]) at its chosen waypoints after the first decision, then the mean over "
+        "robots (`knowledge_gain_mean`); median over seeds.",
     ]
     return lines
 
