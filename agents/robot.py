@@ -81,7 +81,8 @@ class RobotConfig:
         crash_at_s: scheduled crash time of this robot (None: no crash).
         field_timeout_s: how long to wait for the simulator's reading.
         plan_expiry_s: a peer's plan is forgotten when this long past its planned arrival with
-            no newer plan (the peer is presumed lost). Deterministic, unlike liveliness.
+            no newer plan (the peer may be out of range). Peers the clock reports dead
+            (``Participant.lost``, from liveliness) are dropped at once.
     """
 
     run: str
@@ -499,12 +500,14 @@ class Robot:
                     plan.t + dist / cfg.motion.speed_mps,
                     seq,
                 )
-        for pid in [p for p, v in self._peers.items() if now > v.t_arrival + cfg.plan_expiry_s]:
+        # Peers the clock knows are dead leave the peers' plans at once; a plan not renewed in
+        # time (the peer may be out of range, not dead) expires.
+        for pid in [
+            p
+            for p, v in self._peers.items()
+            if p in self.p.lost or now > v.t_arrival + cfg.plan_expiry_s
+        ]:
             del self._peers[pid]
-
-    def forget_peer(self, pid: int) -> None:
-        """Drop a peer's plan (its liveliness token went away)."""
-        self._peers.pop(pid, None)
 
     def _decide(self, k: int, horizon: float) -> np.ndarray:
         X, y, own = self._data()

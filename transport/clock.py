@@ -153,6 +153,9 @@ class Participant:
         self.delivered: dict[tuple[str, int], int] = {}
         self.inbox: dict[str, list[Envelope]] = {s: [] for s in streams}
         self._resume: asyncio.Future | None = None
+        # Participants known dead: in virtual mode as of this participant's latest release (the
+        # coordinator's view, deterministic); in wall mode from liveliness as it arrives.
+        self.lost: frozenset[int] = frozenset()
         self._pubs: dict = {}
         self._token = None
         # wall mode: arrivals per stream, and the counts at the last wake
@@ -367,6 +370,8 @@ class ClockHost:
             bus.subscribe_callback(keys.clock(run, "ctl", self.id), self._on_ctl)
             bus.subscribe_callback(keys.clock(run, "ctl", "all"), self._on_ctl)
             bus.watch_liveliness(keys.clock(run, "coord"), self._on_coord)
+        else:
+            bus.watch_liveliness(keys.alive_all(run), self._on_peer_liveliness)
 
     def participant(
         self, pid: int, priority: int = 0, streams: tuple[str, ...] | list[str] = ()
@@ -478,6 +483,9 @@ class ClockHost:
             log.warning("clock host: release of participant %d while %s", p.pid, p.state)
             return
         cut = msg["cut"]
+        # The participants the coordinator has declared dead so far: a deterministic view of
+        # deaths (a scheduled crash is noticed while the crashing participant is outstanding).
+        p.lost = frozenset(int(q) for q in msg.get("dead", ()))
         timer = asyncio.get_running_loop().call_later(self.gate_timeout_s, self._gate_expired)
         self._gate = (p, step, float(msg["t"]), cut, timer, time.monotonic())
         self._try_gate()
@@ -532,6 +540,17 @@ class ClockHost:
         self._report(p)
         if p._resume is not None and not p._resume.done():
             p._resume.set_exception(err)
+
+    def _on_peer_liveliness(self, key: str, alive: bool) -> None:
+        if alive or self.ended.done():
+            return
+        try:
+            pid = keys.parse_participant(key.rsplit("/", 1)[-1])
+        except ValueError:
+            return
+        for p in self.participants.values():
+            if p.pid != pid:
+                p.lost = p.lost | {pid}
 
     def _on_coord(self, key: str, alive: bool) -> None:
         if alive:

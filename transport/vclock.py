@@ -57,6 +57,7 @@ class Release:
     t: float
     step: int
     cut: dict[str, dict[int, int]]
+    dead: tuple[int, ...] = ()
 
 
 class Schedule:
@@ -138,7 +139,8 @@ class Schedule:
             for stream, n in qs.sent.items():
                 if n:
                     cut.setdefault(stream, {})[q] = n
-        return Release(pid, s.host, self.t, s.released, cut)
+        dead = tuple(sorted(q for q, qs in self.p.items() if qs.dead))
+        return Release(pid, s.host, self.t, s.released, cut, dead)
 
 
 class VirtualCoordinator:
@@ -269,7 +271,7 @@ class VirtualCoordinator:
     def _send(self, rel: Release) -> None:
         self._last = rel
         self._last_sent = time.perf_counter()
-        msg = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut}
+        msg = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut, "dead": rel.dead}
         host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
         if host is not None:  # same process: skip Zenoh
             asyncio.get_running_loop().call_soon(host._on_ctl_msg, msg)

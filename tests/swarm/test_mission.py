@@ -178,3 +178,15 @@ def test_pure_exploration_never_stands_still(name):
     assert r.reason in ("found", "timeout")
     for track in out.simulator.tracks.values():
         assert all(t1 > t0 for t0, t1, _a, _b in track.legs)
+
+
+def test_survivors_drop_a_dead_peers_plan_as_soon_as_the_clock_knows():
+    # Robot 1 crashes at 8 s. Its last plan would only expire 30 s after its planned arrival
+    # (~18 s), after this mission ends (~36 s): only the clock's death notice removes it.
+    out = run_mission_sync(make_spec("case2", faults=["crash=1@8"]))
+    survivors = [i for i in range(5) if i != 1]
+    assert all(i in out.reports for i in survivors)
+    for i in survivors:
+        plans = out.reports[i]["peer_plans"]
+        assert "1" not in plans, f"robot {i} still plans around the dead robot 1"
+        assert set(plans) == {str(j) for j in survivors if j != i}
