@@ -160,7 +160,7 @@ def _parse_params(items: list[str]) -> dict[str, Any]:
 def mission_spec(args: argparse.Namespace, run_id: str | None = None):
     """Scenario + overrides + faults -> MissionSpec (raises ScenarioError / ConfigError)."""
     from scenarios import load_scenario
-    from swarm.mission import MissionSpec
+    from swarm.mission import MissionSpec, robot_policy
     from transport.faults import FaultConfig
 
     scenario = load_scenario(args.scenario)
@@ -173,33 +173,16 @@ def mission_spec(args: argparse.Namespace, run_id: str | None = None):
         t_max=args.t_max,
         params=params or None,
     )
-    _check_policy(scenario)
     faults = FaultConfig.from_args(args.fault, base=scenario.faults or None)
-    return MissionSpec(
+    spec = MissionSpec(
         scenario=scenario,
         run=run_id or MissionSpec.new_run_id(scenario),
         clock=args.clock,
         speed=args.speed,
         faults=faults,
     )
-
-
-def _check_policy(scenario) -> None:
-    from agents.brain.policy import ArenaSpec, MotionSpec
-    from agents.policies import make_policy
-
-    s = scenario
-    make_policy(  # raises PolicyError for an unknown name or parameter, before any process starts
-        s.policy.name,
-        ArenaSpec(tuple(tuple(b) for b in s.arena.bounds)),
-        MotionSpec(s.robots.speed, s.robots.sample_rate, s.robots.spread_deg, s.mission.epsilon),
-        alpha=s.policy.alpha,
-        n_max=s.policy.n_max,
-        seed=s.seed,
-        robot=0,
-        n_robots=s.robots.count,
-        params=s.policy.params,
-    )
+    robot_policy(spec, 0)  # an unknown policy or parameter fails here, before any process starts
+    return spec
 
 
 def _progress_bar(total: float, enabled: bool):

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from agents.brain.policy import ArenaSpec, MotionSpec
+from agents.brain.policy import ArenaSpec, MotionSpec, Policy
 from agents.policies import make_policy
 from agents.robot import ROBOT_STREAMS, Robot, RobotConfig
 from scenarios.schema import Scenario
@@ -37,6 +37,7 @@ __all__ = [
     "MissionSpec",
     "host_robots",
     "robot_config",
+    "robot_policy",
     "run_mission",
     "run_mission_sync",
     "split_robots",
@@ -140,24 +141,34 @@ def split_robots(n: int, processes: int) -> list[list[int]]:
     return shares
 
 
+def robot_policy(spec: MissionSpec, robot: int) -> Policy:
+    """Robot ``robot``'s policy, built from the scenario's plain values.
+
+    Raises:
+        PolicyError: unknown policy name or parameter (callers build robot 0's policy to check a
+            spec before any process starts).
+    """
+    s = spec.scenario
+    cfg = robot_config(spec, robot)
+    return make_policy(
+        s.policy.name,
+        cfg.arena,
+        cfg.motion,
+        alpha=s.policy.alpha,
+        n_max=s.policy.n_max,
+        seed=s.seed,
+        robot=robot,
+        n_robots=s.robots.count,
+        params=s.policy.params,
+    )
+
+
 def build_robots(bus: Bus, host: ClockHost, spec: MissionSpec, ids: list[int]) -> list[Robot]:
     """Create (not start) the robots ``ids`` on this process's bus and clock host."""
-    s = spec.scenario
     robots = []
     for i in ids:
         cfg = robot_config(spec, i)
-        policy = make_policy(
-            s.policy.name,
-            cfg.arena,
-            cfg.motion,
-            alpha=s.policy.alpha,
-            n_max=s.policy.n_max,
-            seed=s.seed,
-            robot=i,
-            n_robots=s.robots.count,
-            params=s.policy.params,
-        )
-        robot = Robot(cfg, policy, host.participant(i, 1, ROBOT_STREAMS), bus)
+        robot = Robot(cfg, robot_policy(spec, i), host.participant(i, 1, ROBOT_STREAMS), bus)
         robot.serve()
         robots.append(robot)
     return robots
@@ -287,7 +298,8 @@ async def run_mission(
         finally:
             if ticker is not None:
                 ticker.cancel()
-        alive_ids = [i for i in range(n) if i not in set(coord_stats.get("dead", [])) | set(lost)]
+        gone = set(coord_stats.get("dead", [])) | set(lost)
+        alive_ids = [i for i in range(n) if i not in gone]
         reports: dict[int, dict[str, Any]] = {}
         knowledge: dict[int, KnowledgeReply] = {}
 

@@ -207,8 +207,7 @@ def mission_spec_for(run: RunSpec):
         ScenarioError, ConfigError, PolicyError: a bad scenario, fault or policy parameter.
     """
     from scenarios import load_scenario
-    from swarm.cli import _check_policy
-    from swarm.mission import MissionSpec
+    from swarm.mission import MissionSpec, robot_policy
     from transport.faults import FaultConfig
 
     scenario = load_scenario(run.scenario).with_overrides(
@@ -219,9 +218,10 @@ def mission_spec_for(run: RunSpec):
         t_max=run.t_max_s,
         params=dict(run.params) or None,
     )
-    _check_policy(scenario)
     faults = FaultConfig.from_args(list(run.faults), base=scenario.faults or None)
-    return MissionSpec(scenario=scenario, run=MissionSpec.new_run_id(scenario), faults=faults)
+    spec = MissionSpec(scenario=scenario, run=MissionSpec.new_run_id(scenario), faults=faults)
+    robot_policy(spec, 0)  # unknown policy or parameter: fail before any mission starts
+    return spec
 
 
 def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict[str, str]:

@@ -88,7 +88,7 @@ def test_run_out_and_plot_write_the_files(tmp_path: Path):
 def test_bad_input_is_one_line_and_exit_2(args, needle, capsys):
     code = main(args)
     err = capsys.readouterr().err
-    assert code == 2 if isinstance(code, int) else False
+    assert code == 2
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1, err
     assert lines[0].startswith("error: ")
