@@ -35,6 +35,7 @@ from agents.brain.bayes_swarm import arena_gp
 from agents.brain.downsample import downsample
 from agents.brain.gp import GaussianProcess
 from agents.brain.policy import ArenaSpec, DecisionState, MotionSpec, Policy
+from agents.observations import ObservationLog
 from transport import keys
 from transport.bus import Bus
 from transport.clock import MissionOver, Participant
@@ -178,9 +179,7 @@ class Robot:
         self.faults = FaultInjector(config.faults or FaultConfig(), config.seed, config.robot)
         self.stats = RobotStats()
         self.position = np.asarray(config.start, dtype=float)
-        self._X: list[np.ndarray] = []
-        self._y: list[np.ndarray] = []
-        self._own: list[np.ndarray] = []
+        self._obs = ObservationLog()
         self._legs: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # t0, t1, a, b
         self._peers: dict[int, _PeerPlan] = {}
         self._pending: list[tuple[float, int, int, Plan]] = []
@@ -235,14 +234,13 @@ class Robot:
             t=self.p.now(),
             mean=np.asarray(mean).reshape(q.ny, q.nx),
             std=np.maximum(np.asarray(std), 0.0).reshape(q.ny, q.nx),
-            n_obs=int(sum(len(v) for v in self._y)),
+            n_obs=len(self._obs),
             decisions=self.stats.decisions,
         )
         return self.codec.encode(reply)
 
     async def _on_report(self, _key: str, _payload: bytes) -> bytes:
         s = self.stats
-        _X, y, own = self._data()
         report = {
             "robot": self.cfg.robot,
             "decisions": s.decisions,
@@ -261,8 +259,8 @@ class Robot:
             "crashed": s.crashed,
             "field_errors": s.field_errors,
             "knowledge_gain_mean": s.gain_sum / s.gain_count if s.gain_count else None,
-            "n_obs": len(y),
-            "n_own_obs": int(own.sum()) if len(own) else 0,
+            "n_obs": len(self._obs),
+            "n_own_obs": self._obs.n_own(),
             "position": [float(v) for v in self.position],
             "peer_plans": {
                 str(k): [list(map(float, v.start)), list(map(float, v.end))]
@@ -277,15 +275,10 @@ class Robot:
     # -- data ---------------------------------------------------------------------------------
 
     def _data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if not self._y:
-            return np.empty((0, 2)), np.empty(0), np.empty(0, dtype=bool)
-        return np.concatenate(self._X), np.concatenate(self._y), np.concatenate(self._own)
+        return self._obs.arrays()
 
     def _add(self, X: np.ndarray, y: np.ndarray, own: bool) -> None:
-        if len(y):
-            self._X.append(np.asarray(X, dtype=float))
-            self._y.append(np.asarray(y, dtype=float))
-            self._own.append(np.full(len(y), own))
+        self._obs.add(X, y, own)
 
     def position_at(self, t: float) -> np.ndarray:
         """Where this robot was (or is planned to be) at virtual time ``t``."""

@@ -544,7 +544,11 @@ class Bus:
         kw = {"timeout": float(timeout_s)}
         if payload is not None:
             kw["payload"] = payload
-        self._session.get(selector, zenoh.handlers.Callback(on_reply, on_done), **kw)
+        # indirect=False: the callbacks only append and hand over to the loop, so they run on
+        # Zenoh's own thread; the default (indirect) starts a Python thread per query, which
+        # cost ~0.2 ms of a ~0.3 ms local round trip (measured, 2,000 gets).
+        handler = zenoh.handlers.Callback(on_reply, on_done, indirect=False)
+        self._session.get(selector, handler, **kw)
         try:
             await asyncio.wait_for(done, timeout_s + 1.0)
         except TimeoutError:
