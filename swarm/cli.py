@@ -127,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--robots", dest="ids", type=_id_range, required=True, help="robot ids, e.g. 0-4"
     )
 
-    from swarm import sweep as _sweep
+    from swarm import sweep_cli as _sweep
 
     _sweep.add_parser(sub)
     plot = sub.add_parser("plot", help="redraw a sweep's figures from its CSV")
@@ -426,9 +426,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from swarm import sweep
+    from swarm.figures import plot_dir
 
-    for p in sweep.plot_dir(args.dir):
+    for p in plot_dir(args.dir):
         print(f"wrote {p}", file=sys.stderr)
     return 0
 
@@ -475,9 +475,9 @@ def main(argv: list[str] | None = None) -> int:
 
     handler = COMMANDS.get(args.command)
     if handler is None:
-        from swarm import sweep
+        from swarm import sweep_cli
 
-        handler = sweep.COMMANDS[args.command]
+        handler = sweep_cli.COMMANDS[args.command]
     try:
         return handler(args)
     except (ScenarioError, ConfigError, PolicyError, UsageError, SweepError) as exc:

@@ -29,7 +29,7 @@ from swarm.figures import (
     quartiles,
     time_to_find,
 )
-from swarm.sweep import load_results, read_meta
+from swarm.sweep_table import load_results, read_meta
 
 __all__ = ["PAPER_TABLE", "build_report", "write_report"]
 

@@ -12,7 +12,7 @@ from swarm.figures import detect_studies, fault_value, plot_dir, quartiles, time
 from swarm.grid import RunSpec, expand
 from swarm.report import write_report
 from swarm.studies import study
-from swarm.sweep import SWEEP_JSON, ResultsWriter, _cell, load_results, spec_cells
+from swarm.sweep_table import SWEEP_JSON, ResultsWriter, cell, load_results, spec_cells
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -41,7 +41,7 @@ def _fake_row(run: RunSpec, rng: np.random.Generator) -> dict[str, str]:
         "wall_time_s": 1.5,
     }
     row = spec_cells(run)
-    row.update({k: _cell(v) for k, v in result.items()}, status="ok")
+    row.update({k: cell(v) for k, v in result.items()}, status="ok")
     return row
 
 

@@ -26,7 +26,8 @@ from swarm.grid import (
 )
 from swarm.results import MissionResult
 from swarm.studies import BASELINES, CASES, STUDIES, study
-from swarm.sweep import COLUMNS, RESULTS_CSV, load_results, repair_csv, run_sweep
+from swarm.sweep import run_sweep
+from swarm.sweep_table import COLUMNS, RESULTS_CSV, load_results, repair_csv
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -1,0 +1,250 @@
+"""``swarm sweep`` and ``swarm report`` on the command line: flags and files to a sweep, run it.
+
+The grid comes from a TOML file (:func:`swarm.grid.load_sweep_file`), a predefined study
+(:mod:`swarm.studies`) or the grid flags; :mod:`swarm.sweep` runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+from swarm.argtypes import NONNEG_INT, POSITIVE_FLOAT
+from swarm.grid import (
+    RunSpec,
+    Sweep,
+    SweepError,
+    expand,
+    load_sweep_file,
+    parse_float_range,
+    parse_int_range,
+)
+from swarm.sweep import mission_spec_for, run_sweep
+from swarm.sweep_table import RESULTS_CSV
+
+__all__ = [
+    "COMMANDS",
+    "add_parser",
+    "check_runs",
+    "cmd_report",
+    "cmd_sweep",
+    "sweep_from_args",
+]
+
+
+def _split_names(text: str) -> list[str]:
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def _alpha_list(text: str) -> list[float | None]:
+    """``0:1:0.5,default`` -> [0.0, 0.5, 1.0, None] (``default``: the scenario's alpha)."""
+    out: list[float | None] = []
+    for part in text.split(","):
+        if part.strip() == "default":
+            out.append(None)
+        else:
+            out.extend(parse_float_range(part, "--alpha"))
+    return list(dict.fromkeys(out))
+
+
+def _params(items: Iterable[str]) -> dict[str, Any]:
+    from swarm.cli import _parse_params
+
+    try:
+        return _parse_params(list(items))
+    except Exception as exc:
+        raise SweepError(str(exc)) from None
+
+
+def sweep_from_args(args: argparse.Namespace) -> Sweep:
+    """The sweep of ``swarm sweep``'s arguments: a file, a study, or the grid flags."""
+    from swarm.studies import STUDIES, study
+
+    grid_flags = {
+        "--scenario": args.scenario,
+        "--policy": args.policy,
+        "--alpha": args.alpha,
+        "--robots": args.robots,
+        "--t-max": args.t_max,
+        "--fault": args.fault or None,
+        "--fault-grid": args.fault_grid or None,
+        "--param": args.param or None,
+    }
+    given = [k for k, v in grid_flags.items() if v is not None]
+    if args.file is not None and args.study is not None:
+        raise SweepError("give a sweep FILE or --study, not both")
+    if args.file is not None or args.study is not None:
+        if given:
+            raise SweepError(
+                f"{', '.join(given)} cannot be combined with a sweep file or --study "
+                "(only --seeds can); edit a sweep file instead"
+            )
+        if args.study is not None:
+            if args.study not in STUDIES:
+                raise SweepError(
+                    f"unknown study {args.study!r} (expected one of {', '.join(STUDIES)})"
+                )
+            sweep = study(args.study, quick=args.quick)
+        else:
+            sweep = load_sweep_file(args.file)
+        if args.seeds is not None:
+            seeds = parse_int_range(args.seeds, "--seeds")
+            sweep = sweep.model_copy(
+                update={"grids": [g.model_copy(update={"seeds": seeds}) for g in sweep.grids]}
+            )
+        return sweep
+    if args.quick:
+        raise SweepError("--quick goes with --study")
+    if args.scenario is None:
+        raise SweepError("give a sweep FILE, --study NAME, or at least --scenario")
+    data: dict[str, Any] = {"scenarios": _split_names(args.scenario)}
+    if args.policy is not None:
+        data["policies"] = _split_names(args.policy)
+    if args.alpha is not None:
+        data["alphas"] = _alpha_list(args.alpha)
+    if args.robots is not None:
+        data["robots"] = parse_int_range(args.robots, "--robots", minimum=1)
+    data["seeds"] = parse_int_range(args.seeds or "0", "--seeds")
+    if args.fault:
+        data["faults"] = [list(args.fault)]
+    if args.fault_grid:
+        data["fault_grid"] = list(args.fault_grid)
+    if args.t_max is not None:
+        data["t_max_s"] = args.t_max
+    if args.param:
+        data["params"] = _params(args.param)
+    return Sweep.parse(data, source="swarm sweep")
+
+
+def _default_out(args: argparse.Namespace, sweep: Sweep) -> Path:
+    suffix = "-quick" if args.quick else ""
+    return Path("runs") / f"sweep-{sweep.study or sweep.name}{suffix}"
+
+
+def _command_line() -> str | None:
+    """This process's ``swarm sweep ...`` command line, if it was started as one."""
+    if Path(sys.argv[0]).name in ("swarm", "cli.py") and sys.argv[1:2] == ["sweep"]:
+        return "swarm " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    return None
+
+
+def check_runs(runs: Iterable[RunSpec]) -> None:
+    """Build the mission spec of one run per distinct setting (all but the seed), so that a bad
+    scenario, policy, parameter or fault is one error before any process starts.
+
+    Raises:
+        ScenarioError, PolicyError, ConfigError: as :func:`mission_spec_for`.
+    """
+    seen = set()
+    for r in runs:
+        setting = r.model_copy(update={"seed": 0, "run_key": ""}).model_dump_json()
+        if setting not in seen:
+            seen.add(setting)
+            mission_spec_for(r)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    sweep = sweep_from_args(args)
+    runs = expand(sweep)
+    out = args.out or _default_out(args, sweep)
+    if args.dry_run:
+        for r in runs:
+            print(r.run_key)
+        print(f"{len(runs)} missions -> {out}", file=sys.stderr)
+        return 0
+    check_runs(runs)
+    print(f"sweep {sweep.name}: {len(runs)} missions -> {out}/{RESULTS_CSV}", file=sys.stderr)
+    s = run_sweep(
+        sweep,
+        out,
+        jobs=args.jobs,
+        progress=not args.quiet,
+        extend=args.extend,
+        retry_failed=args.retry_failed,
+        timeout_s=args.timeout,
+        command=_command_line(),
+    )
+    print(
+        f"{s.ran} run, {s.skipped} already done, {s.failed} failed, {s.wall_s:.1f} s wall",
+        file=sys.stderr,
+    )
+    if not args.no_plot:
+        from swarm.figures import plot_dir
+
+        for p in plot_dir(out):
+            print(f"wrote {p}", file=sys.stderr)
+    return 1 if s.failed and s.failed == s.ran else 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from swarm.report import write_report
+
+    for p in write_report(args.dirs, args.output):
+        print(f"wrote {p}", file=sys.stderr)
+    return 0
+
+
+def add_parser(sub: Any) -> None:
+    """Add ``swarm sweep`` and ``swarm report`` to the CLI's subparsers."""
+    p = sub.add_parser(
+        "sweep",
+        help="run a grid of missions in parallel (resumable), one CSV row per mission",
+        description="Run scenarios x policies x alphas x robots x faults x seeds. Ranges: "
+        "--alpha 0:1:0.1 or 0,0.4,default; --seeds 0-9; --robots 2,5,10.",
+    )
+    p.add_argument("file", nargs="?", type=Path, help="a TOML sweep file")
+    p.add_argument(
+        "--study",
+        help="a predefined study: alpha, scalability, comparison, observability",
+    )
+    p.add_argument("--quick", action="store_true", help="the study's small version (minutes)")
+    p.add_argument("--scenario", help="scenario names or .toml paths, comma-separated")
+    p.add_argument("--policy", help="policy names, comma-separated (default bayes-swarm)")
+    p.add_argument("--alpha", help="alphas: 0:1:0.1, 0,0.4 or 'default' (the scenario's)")
+    p.add_argument("--robots", help="swarm sizes: 2,5,10 or 2:20:2 (default: the scenario's)")
+    p.add_argument("--seeds", help="seeds: 0-9 or 0,3,7 (default 0)")
+    p.add_argument("--t-max", dest="t_max", type=POSITIVE_FLOAT, help="mission time limit, s")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a radio fault applied to every mission (repeatable)",
+    )
+    p.add_argument(
+        "--fault-grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="sweep a fault: loss=0,0.1,0.3 or range=2:10:2 (repeatable: product)",
+    )
+    p.add_argument(
+        "--jobs",
+        type=NONNEG_INT,
+        default=None,
+        help="worker processes (default: all cores; 0: in this process)",
+    )
+    p.add_argument("--out", type=Path, help="output directory (default runs/sweep-NAME)")
+    p.add_argument("--timeout", type=POSITIVE_FLOAT, default=3600.0, help="per mission, s")
+    p.add_argument("--extend", action="store_true", help="add this grid to DIR's sweep")
+    p.add_argument("--retry-failed", action="store_true", help="run DIR's failed rows again")
+    p.add_argument("--dry-run", action="store_true", help="print the run keys and stop")
+    p.add_argument("--no-plot", action="store_true", help="do not draw the figures at the end")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    r = sub.add_parser("report", help="write the results report (markdown) from sweep dirs")
+    r.add_argument("dirs", nargs="+", type=Path, help="sweep output directories")
+    r.add_argument(
+        "-o", "--output", type=Path, default=Path("docs/results.md"), help="markdown file"
+    )
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "sweep": cmd_sweep,
+    "report": cmd_report,
+}
