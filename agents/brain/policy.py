@@ -59,7 +59,9 @@ class DecisionState:
         robot: this robot's id (0-based; Alg. 1's r is ``robot + 1``).
         n_robots: swarm size N_r (as configured, for Alg. 1's fan-out).
         position: current position x_r, shape (2,).
-        X: all observation inputs known to the robot (own and peers'), shape (n, 2).
+        X: all observation inputs known to the robot (own and peers'), shape (n, 2). Within a
+            mission X, y and own_mask only grow: the rows seen at one decision are the first
+            rows at every later one (policies may scan only the new rows).
         y: the observed values, shape (n,).
         own_mask: which rows of X are the robot's own samples (kept at full resolution near it
             when thinning), shape (n,), bool.

@@ -383,6 +383,38 @@ def test_pso_follows_a_peers_better_observation():
     np.testing.assert_array_equal(p.pbest_[0], X[0])
 
 
+def test_pso_bests_from_new_rows_equal_a_full_scan():
+    # growing data with many ties, NaNs and a shrink (a runtime that forgets): at every decision
+    # the bests must be the first maximum over everything seen, own rows and all rows
+    rng = np.random.default_rng(3)
+    p = PSOPolicy(CASE2, MOTION)
+    X = rng.uniform(0.0, 2.4, size=(400, 2))
+    y = rng.integers(0, 6, size=400).astype(float)
+    y[rng.random(400) < 0.05] = np.nan
+    own = rng.random(400) < 0.5
+    sizes = [0, 3, 3, 40, 41, 120, 90, 200, 400]  # 120 -> 90: fewer rows, full rescan
+    best_own = best_all = None
+    for k, n in enumerate(sizes):
+        p.decide(_state(np.array([1.2, 1.2]), k, X=X[:n], y=y[:n], own=own[:n]))
+        for mask, name in ((own[:n], "own"), (np.ones(n, bool), "all")):
+            ok = mask & np.isfinite(y[:n])
+            if ok.any():
+                i = np.flatnonzero(ok)[int(np.argmax(y[:n][ok]))]
+                prev = best_own if name == "own" else best_all
+                if prev is None or y[i] > prev[1]:
+                    prev = (X[i], y[i])
+                if name == "own":
+                    best_own = prev
+                else:
+                    best_all = prev
+        for got, want in ((p.pbest_, best_own), (p.gbest_, best_all)):
+            if want is None:
+                assert got is None
+            else:
+                np.testing.assert_array_equal(got[0], want[0])
+                assert got[1] == want[1]
+
+
 def test_pso_converges_to_the_maximum_of_a_unimodal_field():
     arena = ArenaSpec(((0.0, 10.0), (0.0, 10.0)))
     source = np.array([7.0, 3.0])

@@ -28,7 +28,10 @@ class PSOPolicy:
     below ``kick_below_frac``·V·T (the swarm sits on its best), v is replaced by an exploratory
     kick of length ``kick_frac``·V·T in a uniform direction. The first decision (no velocity yet)
     draws v uniformly in direction with length V·T. All draws come from
-    ``keyed_rng(seed, "policy", "pso", robot, k)``: r1, r2, then the kick direction.
+    ``keyed_rng(seed, "policy", "pso", robot, k)``: r1, r2, then the kick direction. The bests
+    are updated from the rows added since the previous decision only (the data only grow, see
+    :class:`DecisionState`), so a decision costs O(new rows), not O(all rows): a 60,000 s
+    mission holds ~10^5 observations per robot.
 
     Args:
         arena, motion: the arena and the robot's speed V.
@@ -80,6 +83,7 @@ class PSOPolicy:
         self.v_: np.ndarray | None = None
         self.pbest_: tuple[np.ndarray, float] | None = None
         self.gbest_: tuple[np.ndarray, float] | None = None
+        self._scanned = 0  # rows of state.X already folded into the bests
 
     def inertia(self, k: int) -> float:
         """The inertia weight w at decision ``k``."""
@@ -103,6 +107,11 @@ class PSOPolicy:
         X = np.asarray(state.X, dtype=float).reshape(-1, 2)
         y = np.asarray(state.y, dtype=float).ravel()
         own = np.asarray(state.own_mask, dtype=bool).ravel()
+        # Only the new rows; strict ">" in _best keeps the first of equal maxima, as a full scan
+        # would. Fewer rows than before (not our runtime): scan them all again.
+        start = self._scanned if len(y) >= self._scanned else 0
+        self._scanned = len(y)
+        X, y, own = X[start:], y[start:], own[start:]
         ok = np.isfinite(y)
         self.pbest_ = self._best(X[own & ok], y[own & ok], self.pbest_)
         self.gbest_ = self._best(X[ok], y[ok], self.gbest_)
