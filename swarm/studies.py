@@ -7,7 +7,8 @@ is the smallest useful version (few seeds, fewer grid points) that runs in minut
   [0, 1], several swarm sizes, on case 2 and case 4 (case 4 also on a fine grid near 0, where the
   paper finds its best values).
 - ``scalability`` (Study 2, paper Fig. 8): case 4, alpha 0.4 as in the paper (and the scenario's
-  default alpha 0.1, see docs/results.md), swarm sizes 2 to 100.
+  default alpha 0.1, see docs/results.md), swarm sizes 2 to 100 (10 seeds up to 20 robots,
+  :data:`SCALABILITY_LARGE_SEEDS` from 30 up).
 - ``comparison`` (Study 3, paper Table 3): all four cases, 5 robots, Bayes-Swarm at alpha 0.4 and
   at the scenario's default alpha against every baseline. Baselines get a longer time limit
   (:data:`BASELINE_T_MAX_S`), as the paper gives random walk and exhaustive search theirs.
@@ -21,7 +22,15 @@ from collections.abc import Callable
 
 from swarm.grid import Sweep, SweepGrid
 
-__all__ = ["BASELINES", "BASELINE_T_MAX_S", "CASES", "STUDIES", "default_alpha", "study"]
+__all__ = [
+    "BASELINES",
+    "BASELINE_T_MAX_S",
+    "CASES",
+    "SCALABILITY_LARGE_SEEDS",
+    "STUDIES",
+    "default_alpha",
+    "study",
+]
 
 CASES = ("case1", "case2", "case3", "case4")
 BASELINES = ("random-walk", "levy-walk", "exhaustive", "pso")
@@ -73,10 +82,27 @@ def alpha_study(quick: bool = False) -> Sweep:
     return Sweep(name="alpha" + ("-quick" if quick else ""), study="alpha", grids=grids)
 
 
+SCALABILITY_LARGE_SEEDS = 3
+"""Seeds per swarm size from 30 robots up in the full Study 2 (10 below). A 100-robot mission
+costs minutes of wall time on one core (decisions grow with the peers' pseudo-inputs), so ten
+seeds of each large swarm would take hours on 2 cores; the paper shows one run per size."""
+
+
 def scalability_study(quick: bool = False) -> Sweep:
     """Study 2: case 4, alpha 0.4 (the paper's) and the default 0.1, 2 to 100 robots."""
-    robots = [2, 5, 10, 20] if quick else [2, 5, 10, 20, 30, 50, 75, 100]
-    grids = [SweepGrid(scenarios=["case4"], alphas=[0.4, None], robots=robots, seeds=_seeds(quick))]
+    alphas: list[float | None] = [0.4, None]
+    if quick:
+        grids = [SweepGrid(scenarios=["case4"], alphas=alphas, robots=[2, 5, 10, 20], seeds="0-2")]
+    else:
+        grids = [
+            SweepGrid(scenarios=["case4"], alphas=alphas, robots=[2, 5, 10, 20], seeds="0-9"),
+            SweepGrid(
+                scenarios=["case4"],
+                alphas=alphas,
+                robots=[30, 50, 75, 100],
+                seeds=f"0-{SCALABILITY_LARGE_SEEDS - 1}",
+            ),
+        ]
     return Sweep(name="scalability" + ("-quick" if quick else ""), study="scalability", grids=grids)
 
 
