@@ -31,7 +31,7 @@ from swarm.figures import (
 )
 from swarm.sweep_table import load_results, read_meta
 
-__all__ = ["PAPER_TABLE", "build_report", "write_report"]
+__all__ = ["PAPER_SCALABILITY_CHANGE", "PAPER_TABLE", "build_report", "write_report"]
 
 Row = dict[str, Any]
 
@@ -272,7 +272,59 @@ def _scalability(rows: Sequence[Row]) -> list[str]:
         "σ, in [0, 1]) at its chosen waypoints after the first decision, then the mean over "
         "robots (`knowledge_gain_mean`); median over seeds.",
     ]
+    lines += _scalability_trend(rows)
     return lines
+
+
+PAPER_SCALABILITY_CHANGE = {
+    "completion time": -41.3,
+    "decisions / robot": -64.0,
+    "knowledge gain ḡ": -83.3,
+    "mapping RMSE": -16.6,
+}
+"""Study 2 of the paper (case 4, alpha 0.4): change in percent from 2 to 100 robots."""
+
+_TREND_FIELDS = {
+    "completion time": None,  # time_to_find: not found counts as t_max
+    "decisions / robot": "decisions_per_robot",
+    "knowledge gain ḡ": "knowledge_gain_mean",
+    "mapping RMSE": "mapping_rmse",
+}
+
+
+def _scalability_trend(rows: Sequence[Row]) -> list[str]:
+    """The change of each Study-2 median from the smallest to the largest swarm, beside the
+    paper's (which reports it from 2 to 100 robots at alpha 0.4)."""
+    body = []
+    for (scenario, label), g in sorted(
+        _group(_ok(rows), lambda r: (r["scenario"], policy_label(r))).items()
+    ):
+        sizes = sorted({r["robots"] for r in g})
+        if len(sizes) < 2:
+            continue
+        lo = [r for r in g if r["robots"] == sizes[0]]
+        hi = [r for r in g if r["robots"] == sizes[-1]]
+        cells = [scenario, label, f"{sizes[0]} → {sizes[-1]}"]
+        for column in _TREND_FIELDS.values():
+            if column is None:
+                a, b = (quartiles(time_to_find(r) for r in part)[0] for part in (lo, hi))
+            else:
+                a, b = (quartiles(r.get(column) for r in part)[0] for part in (lo, hi))
+            ok = math.isfinite(a) and math.isfinite(b) and a != 0
+            cells.append(f"{100.0 * (b - a) / a:+.1f}%" if ok else "—")
+        body.append(cells)
+    if not body:
+        return []
+    paper = [f"{v:+.1f}%" for v in PAPER_SCALABILITY_CHANGE.values()]
+    body.append(["case4 (paper)", "bayes-swarm α=0.4", "2 → 100", *paper])
+    return [
+        "",
+        "Change of the medians from the smallest to the largest swarm (completion time counts a "
+        "mission that did not find the source at its time limit, so a change between two "
+        "censored medians is 0):",
+        "",
+        *_table(["case", "policy", "robots", *_TREND_FIELDS], body),
+    ]
 
 
 def _observability(rows: Sequence[Row]) -> list[str]:

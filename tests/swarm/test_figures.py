@@ -113,3 +113,27 @@ def test_report_has_tables_paper_numbers_and_figures(tmp_path: Path) -> None:
             link = line.split("](", 1)[1].rstrip(")")
             assert (out.parent / link).is_file(), link
     assert (out.parent / "figures" / "comparison-quick_comparison.png").is_file()
+
+
+def test_scalability_trend_compares_smallest_and_largest_swarm_with_the_paper() -> None:
+    from swarm.report import _scalability_trend
+
+    def row(n: int, seed: int, t: float | None, dec: float, gain: float, rmse: float) -> dict:
+        return {
+            "status": "ok", "scenario": "case4", "policy": "bayes-swarm", "alpha": 0.4,
+            "robots": n, "seed": seed, "success": t is not None, "completion_time_s": t,
+            "t_max_s": 700.0, "decisions_per_robot": dec, "knowledge_gain_mean": gain,
+            "mapping_rmse": rmse,
+        }  # fmt: skip
+
+    rows = [row(2, s, 400.0, 40.0, 0.004, 0.2) for s in range(3)]
+    rows += [row(10, s, 300.0, 30.0, 0.003, 0.1) for s in range(3)]
+    # the largest swarm: two of three found the source at 200 s, one not (counts as 700 s)
+    rows += [row(100, 0, 200.0, 10.0, 0.001, 0.15), row(100, 1, 200.0, 10.0, 0.001, 0.15)]
+    rows += [row(100, 2, None, 10.0, 0.001, 0.15)]
+    lines = _scalability_trend(rows)
+    ours = next(line for line in lines if line.startswith("| case4 | bayes-swarm α=0.4 |"))
+    assert ours == "| case4 | bayes-swarm α=0.4 | 2 → 100 | -50.0% | -75.0% | -75.0% | -25.0% |"
+    paper = next(line for line in lines if line.startswith("| case4 (paper)"))
+    assert "| 2 → 100 | -41.3% | -64.0% | -83.3% | -16.6% |" in paper
+    assert _scalability_trend([r for r in rows if r["robots"] == 2]) == []  # one size: no trend
