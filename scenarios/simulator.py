@@ -8,12 +8,17 @@
   and ends the mission then (``MissionEnd{reason: found}``), or at ``t_max`` (``timeout``).
 - Collects the metrics at the end: each robot's knowledge on a grid (mapping RMSE against the
   truth) and its counters.
+- Optionally takes knowledge snapshots at given virtual times (``snapshot_times``): holding its
+  release at time t, it asks every live robot for its GP on the grid, so with the virtual clock
+  the snapshot is the robots' state at t exactly (every robot has made its decisions before t
+  and none at or after t; the referee acts first at ties). Asking changes no robot's state.
 
 It is a clock participant (id -1, priority 0): at equal virtual times it acts before any robot.
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
 from dataclasses import dataclass, field
@@ -93,6 +98,9 @@ class Simulator:
             ``sim/leg``).
         crashes: scheduled crash times by robot (the runner's ``--fault crash=``): legs are
             truncated there for distance metrics.
+        snapshot_times: virtual times (s) at which to take knowledge snapshots; those at or
+            after the mission's end are not taken.
+        snapshot_grid: nodes per side of the snapshots' knowledge grid.
     """
 
     def __init__(
@@ -102,6 +110,8 @@ class Simulator:
         bus: Bus,
         participant: Participant,
         crashes: dict[int, float] | None = None,
+        snapshot_times: tuple[float, ...] = (),
+        snapshot_grid: int = 100,
     ) -> None:
         self.scenario = scenario
         self.run_id = run
@@ -120,6 +130,9 @@ class Simulator:
         self.hit_robot: int | None = None
         self.end: MissionEnd | None = None
         self.stats = {"field_queries": 0, "samples_served": 0, "malformed": 0, "legs": 0}
+        self.snapshot_times = sorted({float(t) for t in snapshot_times if t >= 0.0})
+        self.snapshot_grid = int(snapshot_grid)
+        self.snapshots: dict[float, dict[int, KnowledgeReply]] = {}
 
     # -- the field ---------------------------------------------------------------------------
 
@@ -187,14 +200,17 @@ class Simulator:
     async def run(self) -> MissionEnd:
         """Referee until the mission ends; publishes and returns the MissionEnd."""
         await self.p.start()
+        pending = list(self.snapshot_times)
         try:
             while True:
-                due = min(self.t_hit, self.t_max)
+                due = min(self.t_hit, self.t_max, pending[0] if pending else math.inf)
                 await self.p.sleep_until(max(due, self.p.now()), wake_on=(LEG_STREAM,))
                 self._ingest_legs()
                 due = min(self.t_hit, self.t_max)
                 if self.p.now() >= due:
                     break
+                while pending and self.p.now() >= pending[0]:
+                    await self._snapshot(pending.pop(0))
             found = self.t_hit <= self.t_max
             t_end = self.t_hit if found else self.t_max
             self.end = MissionEnd(
@@ -213,6 +229,20 @@ class Simulator:
         finally:
             await self.p.finish()
         return self.end
+
+    async def _snapshot(self, t: float) -> None:
+        """Every live robot's knowledge now (see the module docstring)."""
+        robots = [
+            i
+            for i in range(self.scenario.robots.count)
+            if i not in self.p.lost
+            and self.tracks.get(i, _Track()).death_t is None
+            and self.crashes.get(i, math.inf) > t
+        ]
+        replies = await asyncio.gather(
+            *(self.query_knowledge(i, self.snapshot_grid, timeout_s=5.0) for i in robots)
+        )
+        self.snapshots[t] = {i: k for i, k in zip(robots, replies, strict=True) if k is not None}
 
     # -- metrics -----------------------------------------------------------------------------
 

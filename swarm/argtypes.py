@@ -10,7 +10,7 @@ import argparse
 import math
 from collections.abc import Callable
 
-__all__ = ["FRACTION", "NONNEG_INT", "POSITIVE_FLOAT", "POSITIVE_INT", "number"]
+__all__ = ["FRACTION", "NONNEG_INT", "POSITIVE_FLOAT", "POSITIVE_INT", "TIMES", "number"]
 
 
 def number(
@@ -52,3 +52,15 @@ POSITIVE_INT = number(int, low=1, expected="an integer >= 1")
 NONNEG_INT = number(int, low=0, expected="an integer >= 0")
 FRACTION = number(float, low=0.0, high=1.0, expected="a number in [0, 1]")
 POSITIVE_FLOAT = number(float, low=0.0, low_open=True, expected="a finite number > 0")
+NONNEG_FLOAT = number(float, low=0.0, expected="a finite number >= 0")
+
+
+def times(text: str) -> tuple[float, ...]:
+    """``4,14,24`` -> (4.0, 14.0, 24.0): comma-separated finite times >= 0, sorted, unique."""
+    parts = [p.strip() for p in text.split(",")]
+    if not all(parts):
+        raise argparse.ArgumentTypeError(f"must be comma-separated times in s (got {text!r})")
+    return tuple(sorted({float(NONNEG_FLOAT(p)) for p in parts}))
+
+
+TIMES = times

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
-from swarm.argtypes import FRACTION, NONNEG_INT, POSITIVE_FLOAT, POSITIVE_INT
+from swarm.argtypes import FRACTION, NONNEG_INT, POSITIVE_FLOAT, POSITIVE_INT, TIMES
 
 __all__ = ["main"]
 
@@ -81,6 +81,18 @@ def _mission_options(p: argparse.ArgumentParser, *, count_flag: str = "--robots"
     p.add_argument("--speed", type=POSITIVE_FLOAT, default=1.0, help="wall-clock speed-up")
 
 
+def _snapshot_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--snapshot-at",
+        dest="snapshot_at",
+        type=TIMES,
+        default=(),
+        metavar="T1,T2,...",
+        help="also record every robot's knowledge at these mission times (s): snapshots.json "
+        "with --out, snapshot_t<T>.png with --plot",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="swarm", description="Decentralized swarm robotic search over Zenoh")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
@@ -93,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--out", type=Path, help="write result.json, legs.csv, messages.csv here")
     run.add_argument("--plot", action="store_true", help="also write snapshot.png and mission.gif")
+    _snapshot_option(run)
     run.add_argument("--json", action="store_true", help="print the result as one JSON object")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -117,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--run", dest="run_id", required=True, help="run id shared with the agents")
     sim.add_argument("--out", type=Path)
     sim.add_argument("--plot", action="store_true")
+    _snapshot_option(sim)
     sim.add_argument("--json", action="store_true")
 
     agents = sub.add_parser("agents", help="host robots of a mission across machines")
@@ -161,6 +175,7 @@ def mission_spec(args: argparse.Namespace, run_id: str | None = None):
     """Scenario + overrides + faults -> MissionSpec (raises ScenarioError / ConfigError)."""
     from scenarios import load_scenario
     from swarm.mission import MissionSpec, robot_policy
+    from transport.errors import ConfigError
     from transport.faults import FaultConfig
 
     scenario = load_scenario(args.scenario)
@@ -174,12 +189,18 @@ def mission_spec(args: argparse.Namespace, run_id: str | None = None):
         params=params or None,
     )
     faults = FaultConfig.from_args(args.fault, base=scenario.faults or None)
+    snapshots = tuple(getattr(args, "snapshot_at", ()) or ())
+    t_max = scenario.mission.t_max
+    if any(t >= t_max for t in snapshots):
+        late = ", ".join(f"{t:g}" for t in snapshots if t >= t_max)
+        raise ConfigError(f"--snapshot-at: {late} not before the time limit t_max = {t_max:g} s")
     spec = MissionSpec(
         scenario=scenario,
         run=run_id or MissionSpec.new_run_id(scenario),
         clock=args.clock,
         speed=args.speed,
         faults=faults,
+        snapshot_times=snapshots,
     )
     robot_policy(spec, 0)  # an unknown policy or parameter fails here, before any process starts
     return spec

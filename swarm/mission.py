@@ -58,6 +58,8 @@ class MissionSpec:
         clock: ``virtual`` (deterministic) or ``wall`` (real time, scaled by ``speed``).
         speed: wall-clock speed-up factor.
         faults: the radio fault model (scenario ``[faults]`` merged with ``--fault`` flags).
+        snapshot_times: virtual times (s) at which the simulator records every robot's knowledge
+            (``MissionOutcome.snapshots``); they change nothing in the mission.
     """
 
     scenario: Scenario
@@ -65,6 +67,7 @@ class MissionSpec:
     clock: ClockMode = "virtual"
     speed: float = 1.0
     faults: FaultConfig = field(default_factory=FaultConfig)
+    snapshot_times: tuple[float, ...] = ()
 
     @staticmethod
     def new_run_id(scenario: Scenario) -> str:
@@ -77,6 +80,7 @@ class MissionSpec:
             "clock": self.clock,
             "speed": self.speed,
             "faults": self.faults.model_dump(mode="json"),
+            "snapshot_times": list(self.snapshot_times),
         }
 
     @classmethod
@@ -87,6 +91,7 @@ class MissionSpec:
             clock=data["clock"],
             speed=float(data["speed"]),
             faults=FaultConfig.model_validate(data["faults"]),
+            snapshot_times=tuple(float(t) for t in data.get("snapshot_times", ())),
         )
 
 
@@ -103,6 +108,7 @@ class MissionOutcome:
     coordinator: dict[str, Any]
     wall_time_s: float
     startup_s: float
+    snapshots: dict[float, dict[int, KnowledgeReply]] = field(default_factory=dict)
 
 
 def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:
@@ -250,6 +256,7 @@ async def run_mission(
             bus,
             host.participant(keys.SIM_ID, 0, SIM_STREAMS),
             crashes=spec.faults.crash_times(),
+            snapshot_times=spec.snapshot_times,
         )
         sim.serve()
         lost: dict[int, float] = {}
@@ -332,6 +339,7 @@ async def run_mission(
         coordinator=coord_stats,
         wall_time_s=time.perf_counter() - t_wall0,
         startup_s=startup_s,
+        snapshots=dict(sim.snapshots),
     )
 
 

@@ -1,4 +1,5 @@
-"""Files a mission writes with ``--out DIR``: result.json, legs.csv, messages.csv, figures."""
+"""Files a mission writes with ``--out DIR``: result.json, legs.csv, messages.csv, snapshots.json
+(with ``--snapshot-at``), figures."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 from swarm.mission import MissionOutcome
 from swarm.results import MissionResult
 
-__all__ = ["write_outputs"]
+__all__ = ["snapshot_summary", "write_outputs"]
 
 LEG_COLUMNS = ["robot", "leg", "t_start_s", "t_end_s", "x0_m", "y0_m", "x1_m", "y1_m"]
 MESSAGE_COLUMNS = [
@@ -53,9 +54,32 @@ def write_outputs(
             w.writerow(["" if v is None else v for v in row])
     written.append(path)
 
+    if out.snapshots:
+        path = out_dir / "snapshots.json"
+        path.write_text(json.dumps(snapshot_summary(out), indent=2) + "\n")
+        written.append(path)
+
     if plot:
         written.extend(_figures(out, out_dir))
     return written
+
+
+def snapshot_summary(out: MissionOutcome) -> list[dict]:
+    """Per snapshot time: each robot's mapping RMSE, their mean, and the data each model had."""
+    sim = out.simulator
+    rows = []
+    for t, replies in sorted(out.snapshots.items()):
+        rmse = {str(i): sim.mapping_rmse(k) for i, k in sorted(replies.items())}
+        rows.append(
+            {
+                "t_s": t,
+                "mapping_rmse_mean": sum(rmse.values()) / len(rmse) if rmse else None,
+                "mapping_rmse": rmse,
+                "n_obs": {str(i): k.n_obs for i, k in sorted(replies.items())},
+                "decisions": {str(i): k.decisions for i, k in sorted(replies.items())},
+            }
+        )
+    return rows
 
 
 def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
@@ -87,7 +111,27 @@ def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
     gif = animate_mission(
         out_dir / "mission.gif", field=grid, legs=legs, t_end=t_end, source=tuple(sim.source)
     )
-    return [snap, gif]
+    written = [snap, gif]
+    for t, replies in sorted(out.snapshots.items()):
+        if not replies:
+            continue
+        who = focus if focus in replies else min(replies)
+        k = replies[who]
+        written.append(
+            plot_snapshot(
+                out_dir / f"snapshot_t{t:g}.png",
+                field=grid,
+                knowledge_mean=k.mean,
+                knowledge_std=k.std,
+                legs=legs,
+                t=t,
+                source=tuple(sim.source),
+                focus_robot=who,
+                shared_until={i: _last_broadcast(legs[i], t) for i in legs},
+                title=f"{out.spec.scenario.name}: robot {who} at t = {t:g} s",
+            )
+        )
+    return written
 
 
 def _last_broadcast(legs: list, t: float) -> float:

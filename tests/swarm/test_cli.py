@@ -73,6 +73,21 @@ def test_run_out_and_plot_write_the_files(tmp_path: Path):
     assert "success" in p.stdout  # the summary table
 
 
+def test_snapshot_at_writes_knowledge_over_time(tmp_path: Path):
+    out = tmp_path / "mission"
+    p = run_cli("run", "smoke", "--out", str(out), "--plot", "--quiet", "--snapshot-at", "2,1")
+    assert p.returncode == 0, p.stderr
+    snaps = json.loads((out / "snapshots.json").read_text())
+    assert [s["t_s"] for s in snaps] == [1.0, 2.0]
+    robots = json.loads((out / "result.json").read_text())["robots"]
+    for s in snaps:
+        assert len(s["mapping_rmse"]) == robots
+        assert s["mapping_rmse_mean"] == pytest.approx(sum(s["mapping_rmse"].values()) / robots)
+    for t in ("1", "2"):
+        with Image.open(out / f"snapshot_t{t}.png") as im:
+            assert im.size[0] > 800
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
@@ -83,6 +98,9 @@ def test_run_out_and_plot_write_the_files(tmp_path: Path):
         (["run", "case2", "--policy", "nope"], "unknown policy 'nope'"),
         (["run", "case2", "--param", "bogus=1"], "bogus"),
         (["run", "case2", "--clock", "sundial"], "invalid choice"),
+        (["run", "case2", "--snapshot-at", "5,,9"], "--snapshot-at: must be comma-separated"),
+        (["run", "case2", "--snapshot-at", "-1"], "must be a finite number >= 0 (got '-1')"),
+        (["run", "case2", "--snapshot-at", "5,100"], "--snapshot-at: 100 not before"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle, capsys):

@@ -190,3 +190,44 @@ def test_survivors_drop_a_dead_peers_plan_as_soon_as_the_clock_knows():
         plans = out.reports[i]["peer_plans"]
         assert "1" not in plans, f"robot {i} still plans around the dead robot 1"
         assert set(plans) == {str(j) for j in survivors if j != i}
+
+
+def _with_snapshots(spec, times):
+    import dataclasses
+
+    return dataclasses.replace(spec, snapshot_times=tuple(times))
+
+
+def test_knowledge_snapshots_change_nothing_and_repeat_across_processes():
+    import numpy as np
+
+    times = (0.0, 4.0, 14.0, 20.5, 90.0)  # 90 s is after the source is found: not taken
+    plain = _result(make_spec("case2", seed=1)).comparable()
+    out = run_mission_sync(_with_snapshots(make_spec("case2", seed=1), times))
+    got = assemble_result(out).comparable()
+    t_end = out.end.t_end
+    assert t_end < 90.0
+    assert sorted(out.snapshots) == [t for t in times if t < t_end]
+    # asking for knowledge changes nothing but the referee's own wake-ups, one per snapshot
+    assert got.pop("clock_events") - plain.pop("clock_events") == len(out.snapshots)
+    assert got == plain
+    for replies in out.snapshots.values():
+        assert sorted(replies) == list(range(5))
+    # what a robot knows only grows: observations and decisions never go down over time
+    for i in range(5):
+        n_obs = [out.snapshots[t][i].n_obs for t in sorted(out.snapshots)]
+        decisions = [out.snapshots[t][i].decisions for t in sorted(out.snapshots)]
+        assert n_obs == sorted(n_obs) and decisions == sorted(decisions)
+        assert n_obs[-1] > 0 and decisions[0] == 0 and decisions[-1] >= 2
+    # the snapshot at t is the robots' state at t exactly, wherever the robots run
+    other = run_mission_sync(_with_snapshots(make_spec("case2", seed=1), times), 2)
+    for t, replies in out.snapshots.items():
+        for i, k in replies.items():
+            np.testing.assert_array_equal(other.snapshots[t][i].mean, k.mean)
+            np.testing.assert_array_equal(other.snapshots[t][i].std, k.std)
+
+
+def test_snapshots_skip_a_crashed_robot():
+    out = run_mission_sync(_with_snapshots(make_spec("case2", faults=["crash=1@8"]), (5.0, 12.0)))
+    assert sorted(out.snapshots[5.0]) == [0, 1, 2, 3, 4]
+    assert sorted(out.snapshots[12.0]) == [0, 2, 3, 4]
