@@ -104,3 +104,5 @@ def make_policy(
         )
     except TypeError as exc:
         raise PolicyError(f"policy {name!r}: bad parameter ({exc})") from exc
+    except ValueError as exc:  # a known parameter with a value out of its range
+        raise PolicyError(f"policy {name!r}: {exc}") from exc

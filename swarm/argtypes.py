@@ -10,7 +10,15 @@ import argparse
 import math
 from collections.abc import Callable
 
-__all__ = ["FRACTION", "NONNEG_INT", "POSITIVE_FLOAT", "POSITIVE_INT", "TIMES", "number"]
+__all__ = [
+    "FRACTION",
+    "NONNEG_INT",
+    "POSITIVE_FLOAT",
+    "POSITIVE_INT",
+    "TIMEOUT_S",
+    "TIMES",
+    "number",
+]
 
 
 def number(
@@ -52,6 +60,8 @@ POSITIVE_INT = number(int, low=1, expected="an integer >= 1")
 NONNEG_INT = number(int, low=0, expected="an integer >= 0")
 FRACTION = number(float, low=0.0, high=1.0, expected="a number in [0, 1]")
 POSITIVE_FLOAT = number(float, low=0.0, low_open=True, expected="a finite number > 0")
+TIMEOUT_S = number(float, low=0.0, low_open=True, high=1e7, expected="seconds in (0, 1e7]")
+"""A wall-time limit: bounded so that waits and timers never overflow (10^7 s is 115 days)."""
 NONNEG_FLOAT = number(float, low=0.0, expected="a finite number >= 0")
 
 

@@ -185,11 +185,12 @@ def draw_alpha(rows: Sequence[Row], out_dir: Path) -> list[Path]:
 # -- Study 2 ---------------------------------------------------------------------------------
 
 
-def _gain(r: Row) -> float:
-    # Mean over robots of the knowledge-gain term g of their chosen waypoints (NaN when the
-    # policy has no g, e.g. baselines, or the CSV predates the column).
+def _gain(r: Row) -> float | None:
+    # Mean over robots of the knowledge-gain term g of their chosen waypoints (None when the
+    # policy has no g, e.g. baselines, or the CSV predates the column): quartiles skips None,
+    # so one seed without it does not hide the point.
     g = r.get("knowledge_gain_mean")
-    return float("nan") if g is None else float(g)
+    return None if g is None else float(g)
 
 
 def draw_scalability(rows: Sequence[Row], out_dir: Path) -> list[Path]:

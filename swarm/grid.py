@@ -97,7 +97,10 @@ def parse_float_range(text: str, what: str = "range") -> list[float]:
         if b < a:
             raise SweepError(f"{what}: stop must be >= start in {part!r}")
         # Count steps with a relative tolerance so that 0:1:0.1 includes 1.0.
-        n = math.floor((b - a) / step * (1 + 1e-12) + 1e-9) + 1
+        steps = (b - a) / step * (1 + 1e-12) + 1e-9
+        if not math.isfinite(steps) or steps >= MAX_RANGE:
+            raise SweepError(f"{what}: {part!r} has more than {MAX_RANGE} values")
+        n = math.floor(steps) + 1
         if n > MAX_RANGE:
             raise SweepError(f"{what}: {part!r} has {n} values (more than {MAX_RANGE})")
         out.extend(round(a + i * step, ROUND_DIGITS) for i in range(n))
@@ -126,7 +129,7 @@ def parse_int_range(text: str, what: str = "range", minimum: int = 0) -> list[in
             step = 1
         if step <= 0 or b < a:
             raise SweepError(f"{what}: {part!r} is empty (stop < start or step <= 0)")
-        values = list(range(a, b + 1, step))
+        values = range(a, b + 1, step)  # not a list yet: 0-10**12 must fail here, not in memory
         if len(out) + len(values) > MAX_RANGE:
             raise SweepError(f"{what}: {text!r} has more than {MAX_RANGE} values")
         bad = [v for v in values if v < minimum]
@@ -304,7 +307,9 @@ class Sweep(BaseModel):
                 grids = [SweepGrid.model_validate(data)]
             else:
                 if not isinstance(tables, list):
-                    raise SweepError(f"{source}: 'grid' must be an array of tables ([[grid]])")
+                    raise SweepError("'grid' must be an array of tables ([[grid]])")
+                if not all(isinstance(t, dict) for t in tables):
+                    raise SweepError("every 'grid' entry must be a table ([[grid]])")
                 grids = [SweepGrid.model_validate({**data, **t}) for t in tables]
             return cls(grids=grids, **head)
         except ValidationError as exc:
@@ -334,6 +339,8 @@ def load_sweep_file(path: str | Path) -> Sweep:
         data = tomllib.loads(p.read_text())
     except FileNotFoundError:
         raise SweepError(f"sweep file {str(p)!r} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SweepError(f"sweep file {str(p)!r} cannot be read ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"{p}: not valid TOML ({exc})") from None
     data.setdefault("name", p.stem)

@@ -334,8 +334,11 @@ def _observability(rows: Sequence[Row]) -> list[str]:
         if not krows:
             continue
         body = []
-        for (label, v), g in sorted(
-            _group(krows, lambda r, k=key: (policy_label(r), fault_value(r, k))).items()
+        for (scenario, n, label, v), g in sorted(
+            _group(
+                krows,
+                lambda r, k=key: (r["scenario"], r["robots"], policy_label(r), fault_value(r, k)),
+            ).items()
         ):
             dropped = quartiles(
                 r["messages_dropped"] / r["messages_received"] if r["messages_received"] else 0.0
@@ -343,7 +346,8 @@ def _observability(rows: Sequence[Row]) -> list[str]:
             )[0]
             body.append(
                 [
-                    g[0]["scenario"],
+                    scenario,
+                    str(n),
                     label,
                     "∞" if math.isinf(v) else f"{v:g}",
                     _success(g),
@@ -352,7 +356,15 @@ def _observability(rows: Sequence[Row]) -> list[str]:
                 ]
             )
         lines += _table(
-            ["case", "policy", unit, "success", "completion time (s)", "radio messages dropped"],
+            [
+                "case",
+                "robots",
+                "policy",
+                unit,
+                "success",
+                "completion time (s)",
+                "radio messages dropped",
+            ],
             body,
         )
         lines.append("")

@@ -183,60 +183,98 @@ class SweepSummary:
 RowFn = Callable[[RunSpec, dict[str, str]], None]
 
 
-def _run_in_pool(todo: list[RunSpec], jobs: int, timeout_s: float, on_row: RowFn) -> None:
+def _run_in_pool(
+    todo: list[RunSpec],
+    jobs: int,
+    timeout_s: float,
+    on_row: RowFn,
+    worker: Callable[..., dict[str, str]] = run_one,
+) -> None:
     """Run ``todo`` over ``jobs`` spawned workers, calling ``on_row`` as each one finishes.
 
-    A worker that dies (segfault, OOM kill) breaks the pool: the runs it took down are retried
-    once in a fresh pool, then recorded as failed.
+    At most ``jobs`` missions are in flight, so when a worker dies (segfault, OOM kill) and
+    breaks the pool, only the missions then running are affected; the queue goes on in a fresh
+    pool. Which of those killed the worker is unknown, so each is run again alone: a mission that
+    breaks its solo pool too is recorded as failed, the others' rows are as if nothing happened.
+
+    Args:
+        worker: the function a worker runs per mission (``run_one``; tests pass a picklable
+            stand-in).
     """
-    pending = list(todo)
-    attempts: dict[str, int] = {}
-    while pending:
-        broken: list[RunSpec] = []
-        ctx = multiprocessing.get_context("spawn")
-        pool = cf.ProcessPoolExecutor(
-            max_workers=max(1, min(jobs, len(pending))), mp_context=ctx, initializer=_init_worker
-        )
-        try:
-            futures = {pool.submit(run_one, r.model_dump(), timeout_s): r for r in pending}
-            not_done = set(futures)
-            while not_done:
-                done, not_done = cf.wait(
-                    not_done, timeout=timeout_s + WATCHDOG_GRACE_S, return_when=cf.FIRST_COMPLETED
+    queue = list(todo)
+    while queue:
+        lost, queue = _pool_pass(queue, jobs, timeout_s, on_row, worker)
+        for run in lost:
+            again, _ = _pool_pass([run], 1, timeout_s, on_row, worker)
+            if again:
+                on_row(
+                    run,
+                    {
+                        **spec_cells(run),
+                        "status": "failed",
+                        "error": "BrokenProcessPool: the worker process died (also when the "
+                        "mission ran alone)",
+                    },
                 )
-                if not done:
-                    # Every worker is stuck past its own alarm (e.g. in a C call): kill them; the
-                    # pool breaks and the runs it held are retried once.
-                    log.error("no mission finished in %.0f s; killing the workers", timeout_s)
-                    for proc in list(getattr(pool, "_processes", {}).values()):
-                        proc.kill()
+
+
+def _pool_pass(
+    runs: list[RunSpec],
+    jobs: int,
+    timeout_s: float,
+    on_row: RowFn,
+    worker: Callable[..., dict[str, str]],
+) -> tuple[list[RunSpec], list[RunSpec]]:
+    """One pool over ``runs`` until they are done or the pool breaks.
+
+    Returns:
+        (the runs in flight when the pool broke, the runs not yet started); both empty when
+        every run finished.
+    """
+    queue = list(runs)
+    ctx = multiprocessing.get_context("spawn")
+    pool = cf.ProcessPoolExecutor(
+        max_workers=max(1, min(jobs, len(queue))), mp_context=ctx, initializer=_init_worker
+    )
+    in_flight: dict[cf.Future, RunSpec] = {}
+    lost: list[RunSpec] = []
+    try:
+        while queue or in_flight:
+            while queue and not lost and len(in_flight) < max(1, jobs):
+                try:
+                    fut = pool.submit(worker, queue[0].model_dump(), timeout_s)
+                except cf.process.BrokenProcessPool:
+                    break
+                in_flight[fut] = queue.pop(0)
+            if not in_flight:
+                if queue and not lost:  # broke at a submit with nothing running: try it alone
+                    lost.append(queue.pop(0))
+                break
+            done, _ = cf.wait(
+                set(in_flight), timeout=timeout_s + WATCHDOG_GRACE_S, return_when=cf.FIRST_COMPLETED
+            )
+            if not done:
+                # Every worker is stuck past its own alarm (e.g. in a C call): kill them; the
+                # pool breaks and the runs it held are retried alone.
+                log.error("no mission finished in %.0f s; killing the workers", timeout_s)
+                for proc in list(getattr(pool, "_processes", {}).values()):
+                    proc.kill()
+                continue
+            for fut in done:
+                run = in_flight.pop(fut)
+                try:
+                    row = fut.result()
+                except cf.process.BrokenProcessPool:
+                    lost.append(run)
                     continue
-                for fut in done:
-                    run = futures[fut]
-                    try:
-                        row = fut.result()
-                    except cf.process.BrokenProcessPool:
-                        broken.append(run)
-                        continue
-                    except Exception as exc:  # pickling or similar: the mission never ran
-                        row = {**spec_cells(run), "status": "failed", "error": cell(repr(exc))}
-                    on_row(run, row)
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
-        pending = []
-        for run in broken:
-            attempts[run.run_key] = attempts.get(run.run_key, 0) + 1
-            if attempts[run.run_key] >= 2:
-                row = {
-                    **spec_cells(run),
-                    "status": "failed",
-                    "error": "BrokenProcessPool: the worker process died (twice)",
-                }
+                except Exception as exc:  # pickling or similar: the mission never ran
+                    row = {**spec_cells(run), "status": "failed", "error": cell(repr(exc))}
                 on_row(run, row)
-            else:
-                pending.append(run)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return lost, queue
 
 
 def _progress(total: int, done: int, enabled: bool):

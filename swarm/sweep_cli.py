@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from swarm.argtypes import NONNEG_INT, POSITIVE_FLOAT
+from swarm.argtypes import NONNEG_INT, POSITIVE_FLOAT, TIMEOUT_S
 from swarm.grid import (
     RunSpec,
     Sweep,
@@ -77,6 +77,8 @@ def sweep_from_args(args: argparse.Namespace) -> Sweep:
     given = [k for k, v in grid_flags.items() if v is not None]
     if args.file is not None and args.study is not None:
         raise SweepError("give a sweep FILE or --study, not both")
+    if args.quick and args.study is None:
+        raise SweepError("--quick goes with --study")
     if args.file is not None or args.study is not None:
         if given:
             raise SweepError(
@@ -97,8 +99,6 @@ def sweep_from_args(args: argparse.Namespace) -> Sweep:
                 update={"grids": [g.model_copy(update={"seeds": seeds}) for g in sweep.grids]}
             )
         return sweep
-    if args.quick:
-        raise SweepError("--quick goes with --study")
     if args.scenario is None:
         raise SweepError("give a sweep FILE, --study NAME, or at least --scenario")
     data: dict[str, Any] = {"scenarios": _split_names(args.scenario)}
@@ -120,9 +120,10 @@ def sweep_from_args(args: argparse.Namespace) -> Sweep:
     return Sweep.parse(data, source="swarm sweep")
 
 
-def _default_out(args: argparse.Namespace, sweep: Sweep) -> Path:
-    suffix = "-quick" if args.quick else ""
-    return Path("runs") / f"sweep-{sweep.study or sweep.name}{suffix}"
+def _default_out(sweep: Sweep) -> Path:
+    """``runs/sweep-NAME``: the sweep's own name (a study's is ``alpha`` or ``alpha-quick``), so
+    a sweep file of study ``alpha`` never lands in the full study's directory."""
+    return Path("runs") / f"sweep-{sweep.name}"
 
 
 def _command_line() -> str | None:
@@ -150,7 +151,7 @@ def check_runs(runs: Iterable[RunSpec]) -> None:
 def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
     runs = expand(sweep)
-    out = args.out or _default_out(args, sweep)
+    out = args.out or _default_out(sweep)
     if args.dry_run:
         for r in runs:
             print(r.run_key)
@@ -230,7 +231,7 @@ def add_parser(sub: Any) -> None:
         help="worker processes (default: all cores; 0: in this process)",
     )
     p.add_argument("--out", type=Path, help="output directory (default runs/sweep-NAME)")
-    p.add_argument("--timeout", type=POSITIVE_FLOAT, default=3600.0, help="per mission, s")
+    p.add_argument("--timeout", type=TIMEOUT_S, default=3600.0, help="per mission, s")
     p.add_argument("--extend", action="store_true", help="add this grid to DIR's sweep")
     p.add_argument("--retry-failed", action="store_true", help="run DIR's failed rows again")
     p.add_argument("--dry-run", action="store_true", help="print the run keys and stop")

@@ -383,6 +383,15 @@ def test_pso_follows_a_peers_better_observation():
     np.testing.assert_array_equal(p.pbest_[0], X[0])
 
 
+def test_pso_never_plans_a_zero_length_leg_even_without_inertia_or_attraction():
+    p = PSOPolicy(CASE2, MOTION, w_start=0.0, w_end=0.0, c1=0.0, c2=0.0, kick_below_frac=0.0)
+    pos = np.array([1.2, 1.2])
+    for k in range(5):
+        wp = np.asarray(p.decide(_state(pos, k, X=[[1.2, 1.2]], y=[1.0])).waypoint)
+        assert np.linalg.norm(wp - pos) > 0.0
+        pos = wp
+
+
 def test_pso_bests_from_new_rows_equal_a_full_scan():
     # growing data with many ties, NaNs and a shrink (a runtime that forgets): at every decision
     # the bests must be the first maximum over everything seen, own rows and all rows

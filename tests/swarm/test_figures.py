@@ -137,3 +137,23 @@ def test_scalability_trend_compares_smallest_and_largest_swarm_with_the_paper() 
     paper = next(line for line in lines if line.startswith("| case4 (paper)"))
     assert "| 2 → 100 | -41.3% | -64.0% | -83.3% | -16.6% |" in paper
     assert _scalability_trend([r for r in rows if r["robots"] == 2]) == []  # one size: no trend
+
+
+def test_observability_table_keeps_scenarios_and_swarm_sizes_apart() -> None:
+    from swarm.report import _observability
+
+    def row(scenario: str, n: int, loss: float, t: float) -> dict:
+        return {
+            "status": "ok", "scenario": scenario, "robots": n, "policy": "bayes-swarm",
+            "alpha": 0.1, "spec_faults": [f"loss={loss:g}"], "messages_dropped": 1,
+            "messages_received": 4, "success": True, "completion_time_s": t, "t_max_s": 700.0,
+        }  # fmt: skip
+
+    rows = [row("case2", 5, 0.3, 30.0), row("case4", 5, 0.3, 400.0), row("case4", 10, 0.3, 350.0)]
+    lines = [
+        line for line in _observability(rows) if line.startswith("| case") and "|---" not in line
+    ][1:]
+    assert len(lines) == 3
+    assert lines[0].startswith("| case2 | 5 | bayes-swarm α=0.1 | 0.3 | 1/1 | 30.0")
+    assert lines[1].startswith("| case4 | 5 |") and "400.0" in lines[1]
+    assert lines[2].startswith("| case4 | 10 |") and "350.0" in lines[2]

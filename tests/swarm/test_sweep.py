@@ -59,6 +59,8 @@ def test_float_ranges_are_exact(text: str, expected: list[float]) -> None:
         ("", "empty range"),
         ("0:1:1e-9", "more than"),
         ("nan", "must be finite"),
+        ("0:1e300:1e-10", "more than"),
+        ("0:1e300:1e-300", "more than"),
     ],
 )
 def test_bad_float_ranges(text: str, match: str) -> None:
@@ -80,7 +82,13 @@ def test_int_ranges(text: str, expected: list[int]) -> None:
 
 
 @pytest.mark.parametrize(
-    ("text", "match"), [("9-0", "is empty"), ("x", "must be integers"), ("-1", "must be >= 0")]
+    ("text", "match"),
+    [
+        ("9-0", "is empty"),
+        ("x", "must be integers"),
+        ("-1", "must be >= 0"),
+        ("0-1000000000000", "more than"),  # refused before a list of 10^12 ints is built
+    ],
 )
 def test_bad_int_ranges(text: str, match: str) -> None:
     with pytest.raises(SweepError, match=match):
@@ -301,6 +309,10 @@ def test_cli_dry_run_lists_run_keys(capsys: pytest.CaptureFixture[str]) -> None:
         (["--study", "alpha", "--alpha", "0.1"], "--alpha cannot be combined"),
         ([], "give a sweep FILE, --study NAME, or at least --scenario"),
         (["--scenario", "case2", "--fault", "loss=2"], "fault 'loss' must be"),
+        (["--scenario", "case2", "--quick"], "--quick goes with --study"),
+        (["--scenario", "case2", "--timeout", "1e10"], "--timeout: must be seconds in (0, 1e7]"),
+        (["--scenario", "case2", "--param", "refit_every=0"], "'refit_every' must be an int"),
+        (["--scenario", "case2", "--policy", "levy-walk", "--param", "mu=5"], "'mu'"),
     ],
 )
 def test_cli_bad_input_is_one_error_line(
@@ -329,3 +341,53 @@ def test_cli_checks_every_setting_before_running(
     assert main(argv) == 2
     assert "no_such_param" in capsys.readouterr().err
     assert not (tmp_path / RESULTS_CSV).exists()
+
+
+def test_a_worker_that_dies_fails_only_its_own_mission() -> None:
+    from swarm.sweep import _run_in_pool
+    from tests.swarm.sweep_workers import CRASHING_SEED, crash_on_one_seed
+
+    runs = expand(Sweep.parse({"scenarios": ["case2"], "seeds": "0-7"}))
+    rows: list[tuple[str, dict[str, str]]] = []
+    _run_in_pool(runs, 2, 60.0, lambda run, row: rows.append((run.run_key, row)), crash_on_one_seed)
+    keys = [k for k, _ in rows]
+    assert sorted(keys) == sorted(r.run_key for r in runs)  # every run exactly once
+    status = {k: row["status"] for k, row in rows}
+    bad = next(r.run_key for r in runs if r.seed == CRASHING_SEED)
+    assert status.pop(bad) == "failed"
+    assert set(status.values()) == {"ok"}  # the missions next to the crash were not charged
+    assert "also when the mission ran alone" in dict(rows)[bad]["error"]
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ('scenarios = ["case2"]\ngrid = [1]\n', "every 'grid' entry must be a table"),
+        ('scenarios = ["case2"]\ngrid = 1\n', "'grid' must be an array of tables"),
+    ],
+)
+def test_sweep_file_with_bad_grid_entries(tmp_path: Path, text: str, match: str) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(SweepError, match=match) as info:
+        load_sweep_file(f)
+    assert str(info.value).count(str(f)) == 1  # the file named once
+
+
+def test_sweep_file_that_is_a_directory_or_not_utf8(tmp_path: Path) -> None:
+    with pytest.raises(SweepError, match="cannot be read"):
+        load_sweep_file(tmp_path)
+    f = tmp_path / "latin1.toml"
+    f.write_bytes(b'name = "caf\xe9"\n')
+    with pytest.raises(SweepError, match="cannot be read"):
+        load_sweep_file(f)
+
+
+def test_quick_with_a_sweep_file_is_refused(tmp_path: Path, capsys) -> None:
+    f = tmp_path / "mine.toml"
+    f.write_text('study = "alpha"\nscenarios = ["case2"]\n')
+    assert main(["sweep", str(f), "--quick", "--dry-run"]) == 2
+    assert "--quick goes with --study" in capsys.readouterr().err
+    # the default directory is the sweep's own name, not its study's
+    assert main(["sweep", str(f), "--dry-run"]) == 0
+    assert "runs/sweep-mine" in capsys.readouterr().err

@@ -25,9 +25,9 @@ class PSOPolicy:
         v ← w·v + c1·r1·(pbest − x) + c2·r2·(gbest − x),   r1, r2 ~ U[0, 1)² per axis
 
     the step v is clipped to V·T and mirrored off the walls (v follows the bounces). If |v| falls
-    below ``kick_below_frac``·V·T (the swarm sits on its best), v is replaced by an exploratory
-    kick of length ``kick_frac``·V·T in a uniform direction. The first decision (no velocity yet)
-    draws v uniformly in direction with length V·T. All draws come from
+    below ``kick_below_frac``·V·T (the swarm sits on its best), or is zero, v is replaced by an
+    exploratory kick of length ``kick_frac``·V·T in a uniform direction. The first decision (no
+    velocity yet) draws v uniformly in direction with length V·T. All draws come from
     ``keyed_rng(seed, "policy", "pso", robot, k)``: r1, r2, then the kick direction. The bests
     are updated from the rows added since the previous decision only (the data only grow, see
     :class:`DecisionState`), so a decision costs O(new rows), not O(all rows): a 60,000 s
@@ -128,7 +128,8 @@ class PSOPolicy:
             if self.gbest_ is not None:
                 v = v + self.c2 * r2 * (self.gbest_[0] - position)
         speed = float(np.linalg.norm(v))
-        kick = speed < self.kick_below_frac * reach
+        # A zero velocity always kicks, whatever kick_below_frac (0 would allow legs of length 0).
+        kick = speed < self.kick_below_frac * reach or speed == 0.0
         if kick:
             v, speed = self.kick_frac * reach * unit(kick_theta), self.kick_frac * reach
         if speed > reach:  # velocity clamping at V·T
