@@ -88,7 +88,9 @@ def _speedup(exh: Sequence[Row], rows: Sequence[Row]) -> str:
     lo, hi = _censored(exh), _censored(rows)  # exhaustive time a lower bound / policy's too
     if lo and hi:
         return "—"
-    return f"{'≥ ' if lo else '≤ ' if hi else ''}{e / m:.1f}×"
+    ratio = e / m
+    text = f"{ratio:.1f}" if ratio >= 0.1 else f"{ratio:.2g}"  # 0.034, not 0.0
+    return f"{'≥ ' if lo else '≤ ' if hi else ''}{text}×"
 
 
 def _success(rows: Sequence[Row]) -> str:

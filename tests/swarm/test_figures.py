@@ -157,3 +157,16 @@ def test_observability_table_keeps_scenarios_and_swarm_sizes_apart() -> None:
     assert lines[0].startswith("| case2 | 5 | bayes-swarm α=0.1 | 0.3 | 1/1 | 30.0")
     assert lines[1].startswith("| case4 | 5 |") and "400.0" in lines[1]
     assert lines[2].startswith("| case4 | 10 |") and "350.0" in lines[2]
+
+
+def test_speedup_marks_bounds_and_keeps_small_ratios_readable() -> None:
+    from swarm.report import _speedup
+
+    def rows(times: list[float | None], t_max: float) -> list[dict]:
+        return [{"success": t is not None, "completion_time_s": t, "t_max_s": t_max} for t in times]
+
+    exh = rows([100.0, 100.0, 100.0], 60_000.0)
+    assert _speedup(exh, rows([10.0, 20.0, 30.0], 100.0)) == "5.0×"
+    assert _speedup(exh, rows([None, None, 30.0], 3000.0)) == "≤ 0.033×"  # policy censored
+    assert _speedup(rows([None, None, 1.0], 500.0), rows([10.0], 100.0)) == "≥ 50.0×"
+    assert _speedup(rows([None, None], 500.0), rows([None], 100.0)) == "—"  # both bounds
