@@ -398,6 +398,16 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   4's quarters, so the speed-ups on cases 1 and 3 are not comparable to its ~90×. On case 2
   (2.4 m arena) every strip is only a few lanes wide and exhaustive search is quick; there the
   5× margin is tight in the paper too (225.3 / 42.5 = 5.3×).
+- **Random and Lévy walks succeed more often than the paper's random walk** on the 48 m arenas
+  when given 60,000 s: five robots taking 1 m steps (V·T) travel ~30 km in that time, and with a
+  detection width of 2ε = 0.1 m that sweeps about 1.3 times the arena's area, so a source is
+  likely to be crossed by chance. The paper does not specify its random walk beyond its time
+  limits; a walk that turns more or steps less covers less.
+- **PSO converges onto local peaks.** Our decentralised PSO follows the best observation it
+  knows; with several peaks (case 4, and case 2's second peak) the swarm settles on the first
+  good one, and its kicks (half a step) do not leave the basin. It is the strongest baseline on
+  the unimodal cases 1 and 3 and the weakest on case 4, a known weakness of PSO-style source
+  seeking that Bayes-Swarm's exploration term addresses.
 - **Censoring.** A mission that does not find the source is counted at its time limit, so medians
   of a policy that often fails are lower bounds; success rates say how often that happened.
 - **Baselines' time limits** are ours (see the Study 3 table), not the paper's per-case values;
