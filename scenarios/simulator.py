@@ -192,10 +192,14 @@ class Simulator:
                 self.t_hit, self.hit_robot = hit, leg.sender
 
     def robot_lost(self, robot: int, t: float) -> None:
-        """Record that ``robot`` died at virtual time ``t`` (liveliness gone)."""
+        """Record that ``robot`` died, noticed (liveliness gone) at virtual time ``t``.
+
+        A scheduled crash is exact: the robot died at its crash time, whenever the notice came
+        (``t`` is later). An unscheduled death (a killed process) is known only as ``t``.
+        """
         track = self.tracks.setdefault(robot, _Track())
         if track.death_t is None:
-            track.death_t = t
+            track.death_t = min(t, self.crashes.get(robot, math.inf))
 
     async def run(self) -> MissionEnd:
         """Referee until the mission ends; publishes and returns the MissionEnd."""
@@ -245,6 +249,29 @@ class Simulator:
         self.snapshots[t] = {i: k for i, k in zip(robots, replies, strict=True) if k is not None}
 
     # -- metrics -----------------------------------------------------------------------------
+
+    def stop_time(self, robot: int) -> float:
+        """When ``robot`` stopped moving: its scheduled crash or its death, else infinity."""
+        track = self.tracks.get(robot)
+        death = track.death_t if track is not None and track.death_t is not None else math.inf
+        return min(death, self.crashes.get(robot, math.inf))
+
+    def legs_travelled(self, robot: int) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+        """The robot's legs as travelled: a leg under way at its crash or death ends there, and
+        legs it published but never started are dropped (for figures; legs.csv keeps all)."""
+        track = self.tracks.get(robot)
+        if track is None:
+            return []
+        stop = self.stop_time(robot)
+        out = []
+        for t0, t1, a, b in track.legs:
+            if t0 >= stop:
+                break
+            if t1 > stop and t1 > t0:
+                b = a + (b - a) * ((stop - t0) / (t1 - t0))
+                t1 = stop
+            out.append((t0, t1, a, b))
+        return out
 
     def distance_m(self, robot: int, t_end: float) -> float:
         """Distance ``robot`` travelled up to ``t_end`` (and its death or scheduled crash)."""

@@ -265,8 +265,11 @@ async def run_mission(
             with contextlib.suppress(ValueError):
                 pid = keys.parse_participant(key.rsplit("/", 1)[-1])
                 if not alive and pid >= 0 and sim.end is None:
-                    lost.setdefault(pid, sim.p.now())
-                    sim.robot_lost(pid, sim.p.now())
+                    # The mission's time now: the coordinator's (the referee's own clock stands
+                    # at its last wake-up, possibly long before).
+                    now = coord.schedule.t if coord is not None else sim.p.now()
+                    lost.setdefault(pid, now)
+                    sim.robot_lost(pid, now)
 
         bus.watch_liveliness(keys.alive_all(spec.run), on_alive)
         local_tasks: list[asyncio.Future] = []

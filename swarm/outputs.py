@@ -87,7 +87,7 @@ def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
 
     sim = out.simulator
     grid = sim.field.grid(100)
-    legs = {i: t.legs for i, t in sim.tracks.items()}
+    legs = {i: sim.legs_travelled(i) for i in sim.tracks}  # cut at crashes and deaths
     t_end = float(out.end.t_end) if out.end is not None else float(sim.t_max)
     if not out.knowledge:
         return []

@@ -85,8 +85,9 @@ def test_scheduled_crash_loses_the_robot_and_the_mission_goes_on():
     r = _result(make_spec("case2", faults=["crash=1@8"]))
     assert r.lost_robots == [1]
     assert r.reason in ("found", "timeout")
-    # Robot 1 travelled at most 8 s at 0.1 m/s.
-    assert r.distance_per_robot_m[1] <= 0.8 + 1e-9
+    # Robot 1 travelled 8 s at 0.1 m/s: its distance ends at the crash, not when the referee
+    # last woke up (it used to stop at 4 s, the referee's own clock when the notice came).
+    assert r.distance_per_robot_m[1] == pytest.approx(0.8, abs=1e-9)
     assert r.decisions[1] == 0 or r.decisions[1] <= 2
     assert all(d >= 2 for i, d in enumerate(r.decisions) if i != 1)
 
@@ -225,6 +226,20 @@ def test_knowledge_snapshots_change_nothing_and_repeat_across_processes():
         for i, k in replies.items():
             np.testing.assert_array_equal(other.snapshots[t][i].mean, k.mean)
             np.testing.assert_array_equal(other.snapshots[t][i].std, k.std)
+
+
+def test_figures_draw_a_crashed_robot_only_as_far_as_it_went():
+    import numpy as np
+
+    out = run_mission_sync(make_spec("case2", faults=["crash=1@8"]))
+    sim = out.simulator
+    assert sim.stop_time(1) == 8.0 and sim.stop_time(0) == float("inf")
+    legs = sim.legs_travelled(1)
+    assert legs and legs[-1][1] <= 8.0 + 1e-12
+    assert len(sim.tracks[1].legs) >= len(legs)
+    path = sum(float(np.linalg.norm(b - a)) for _t0, _t1, a, b in legs)
+    assert path == pytest.approx(assemble_result(out).distance_per_robot_m[1], abs=1e-9)
+    assert sim.legs_travelled(0) == sim.tracks[0].legs  # the living: every leg, untouched
 
 
 def test_snapshots_skip_a_crashed_robot():
