@@ -183,6 +183,36 @@ class SweepSummary:
 RowFn = Callable[[RunSpec, dict[str, str]], None]
 
 
+def _package_version() -> str:
+    from swarm.results import package_version  # not at import: it loads the mission stack
+
+    return package_version()
+
+
+def source_revision() -> dict[str, Any] | None:
+    """The git commit of the code this process runs and whether its tree had changes, or None
+    outside a git checkout (an installed wheel): two sessions of one sweep on different code show
+    here, since the package version does not change with every commit."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+        if commit.returncode != 0:
+            return None
+        status = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": commit.stdout.strip(), "dirty": bool(status.stdout.strip())}
+
+
 def _run_in_pool(
     todo: list[RunSpec],
     jobs: int,
@@ -375,6 +405,8 @@ def run_sweep(
             "missions": len(todo),
             "wall_s": None,
             "command": command,
+            "version": _package_version(),
+            "source": source_revision(),
         }
         meta = {
             "name": sweep.name,

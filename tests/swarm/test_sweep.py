@@ -24,7 +24,7 @@ from swarm.grid import (
     parse_float_range,
     parse_int_range,
 )
-from swarm.results import MissionResult
+from swarm.results import MissionResult, package_version
 from swarm.studies import BASELINES, CASES, STUDIES, study
 from swarm.sweep import run_sweep
 from swarm.sweep_table import COLUMNS, RESULTS_CSV, load_results, repair_csv
@@ -247,6 +247,13 @@ def test_failed_mission_is_a_row_and_the_sweep_goes_on(tmp_path: Path) -> None:
         run_sweep(Sweep(grids=[SweepGrid(scenarios=["case2"])]), tmp_path, jobs=0, progress=False)
     meta = json.loads((tmp_path / "sweep.json").read_text())
     assert len(meta["sessions"]) == 2 and meta["sessions"][0]["wall_s"] > 0
+    first = meta["sessions"][0]
+    assert first["version"] == package_version()
+    # run from this git checkout: the commit the code came from, and whether it had changes
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:
+        assert first["source"]["commit"] == head.stdout.strip()
+        assert isinstance(first["source"]["dirty"], bool)
 
 
 def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
