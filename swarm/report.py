@@ -440,9 +440,22 @@ def _wall_rows(dirs: Sequence[Path], metas: list[dict[str, Any]], rows: list[lis
                 ", ".join(map(str, jobs)) or "—",
                 f"{wall:,.0f}",
                 f"{mission_wall:,.0f}",
+                _code(sessions),
             ]
         )
     return body
+
+
+def _code(sessions: Sequence[dict[str, Any]]) -> str:
+    """The commits the sessions ran (short), ``+`` for a dirty tree; — when not recorded."""
+    seen: list[str] = []
+    for sess in sessions:
+        src = sess.get("source") or {}
+        if src.get("commit"):
+            tag = src["commit"][:10] + ("+" if src.get("dirty") else "")
+            if tag not in seen:
+                seen.append(tag)
+    return ", ".join(f"`{t}`" for t in seen) or "—"
 
 
 def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "figures") -> str:
@@ -472,7 +485,15 @@ def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "f
         "",
     ]
     lines += _table(
-        ["sweep", "command", "missions", "jobs", "sweep wall time (s)", "sum of mission walls (s)"],
+        [
+            "sweep",
+            "command",
+            "missions",
+            "jobs",
+            "sweep wall time (s)",
+            "sum of mission walls (s)",
+            "code",
+        ],
         _wall_rows(dirs, metas, all_rows),
     )
     lines += [

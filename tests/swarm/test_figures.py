@@ -55,7 +55,8 @@ def _fake_sweep(tmp_path: Path, name: str) -> Path:
         writer.write(_fake_row(run, rng))
     writer.write({**spec_cells(run), "status": "failed", "error": "RuntimeError: boom"})
     writer.close()
-    meta = {"name": sweep.name, "study": sweep.study, "sessions": [{"wall_s": 12.5, "jobs": 2}]}
+    session = {"wall_s": 12.5, "jobs": 2, "source": {"commit": "0123456789abcdef", "dirty": True}}
+    meta = {"name": sweep.name, "study": sweep.study, "sessions": [session]}
     (out / SWEEP_JSON).write_text(json.dumps(meta))
     return out
 
@@ -108,6 +109,7 @@ def test_report_has_tables_paper_numbers_and_figures(tmp_path: Path) -> None:
     assert "speed-up vs exhaustive" in text and "Acceptance" in text
     assert "`swarm sweep --study comparison --quick`" in text
     assert "| 2 | 12 |" in text  # jobs and the measured sweep wall time
+    assert "`0123456789+`" in text  # the code that ran it (dirty tree)
     for line in text.splitlines():
         if line.startswith("![") and "](" in line:
             link = line.split("](", 1)[1].rstrip(")")
