@@ -65,6 +65,11 @@ class BayesSwarmPolicy:
         min_points_for_mle: below this, prior hyperparameters are used.
         prior_length_scale_m: prior ℓ; default a quarter of the arena's shorter side.
         near_radius_factor: points within this × V·T of the robot are kept when thinning.
+        pseudo_max: at most this many peers' pseudo-inputs, thinned like the data (nearby
+            first, then spread); ``None`` (the default) keeps them all, as the paper does. With
+            N robots there are ~10·(N-1) of them, so above ~40 robots they outnumber the n_max
+            observations and dominate a decision's cost; a cap trades exactness of g for speed
+            (not used in the studies).
 
     Raises:
         ValueError: a parameter is out of range.
@@ -87,6 +92,7 @@ class BayesSwarmPolicy:
         min_points_for_mle: int = 30,
         prior_length_scale_m: float | None = None,
         near_radius_factor: float = 2.0,
+        pseudo_max: int | None = None,
     ) -> None:
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"'alpha' must be in [0, 1] (got {alpha!r})")
@@ -97,6 +103,8 @@ class BayesSwarmPolicy:
                 f"need n_rays >= 4, n_radii >= 1, grid_size >= 2 "
                 f"(got {n_rays!r}, {n_radii!r}, {grid_size!r})"
             )
+        if pseudo_max is not None and not (isinstance(pseudo_max, int) and pseudo_max >= 1):
+            raise ValueError(f"'pseudo_max' must be an int >= 1 or None (got {pseudo_max!r})")
         if not (motion.speed_mps > 0 and motion.sample_rate_hz > 0):
             raise ValueError(f"speed and sample rate must be > 0 (got {motion!r})")
         self.arena = arena
@@ -109,6 +117,7 @@ class BayesSwarmPolicy:
         self.n_radii = int(n_radii)
         self.grid_size = int(grid_size)
         self.near_radius_factor = float(near_radius_factor)
+        self.pseudo_max = pseudo_max
         self.gp = arena_gp(
             arena,
             motion,
@@ -152,6 +161,8 @@ class BayesSwarmPolicy:
         )
         self.x_star_ = x_star
         P = pseudo_inputs(state.peer_segments, self.sample_spacing_m)
+        if self.pseudo_max is not None and P.shape[0] > self.pseudo_max:
+            P = P[downsample(P, self.pseudo_max, position, self.near_radius_factor * reach)]
         vm = self.gp.with_pseudo_inputs(P)
         phase = keyed_uniform(self.seed, "policy", self.name, state.robot, state.decision_index)
         res = maximize_acquisition(

@@ -71,6 +71,7 @@ def bench_decision(
     seed: int = 0,
     baseline_repeats: int = 10,
     refit_every: int | None = None,
+    pseudo_max: int | None = None,
 ) -> dict:
     """Time full steady-state decisions with one BLAS thread.
 
@@ -81,6 +82,7 @@ def bench_decision(
         seed: seed of the random walks.
         baseline_repeats: timed scikit-learn decisions (each ~0.1-0.5 s); 0 skips the baseline.
         refit_every: override the policy's refit interval (1 = fit every decision).
+        pseudo_max: the policy's cap on peers' pseudo-inputs (None: all).
 
     Returns:
         ``n, peers, repeats, p50_ms, p95_ms, refit_p50_ms, refit_p95_ms, norefit_p50_ms,
@@ -99,7 +101,9 @@ def bench_decision(
         walks.append((rng, *_walk(rng, start, legs0, arena)))
     X = np.vstack([w[1] for w in walks])
     owner = np.concatenate([np.full(len(w[1]), i) for i, w in enumerate(walks)])
-    kw = {} if refit_every is None else {"refit_every": refit_every}
+    kw: dict = {} if refit_every is None else {"refit_every": refit_every}
+    if pseudo_max is not None:
+        kw["pseudo_max"] = pseudo_max
     policy = BayesSwarmPolicy(arena, motion, alpha=0.1, n_max=n, seed=seed, **kw)
 
     def step(k: int) -> tuple[DecisionState, list[tuple[np.ndarray, np.ndarray]]]:
@@ -128,7 +132,7 @@ def bench_decision(
         )
         return state, segs
 
-    ms, refit, fit_ms, acq_ms = [], [], [], []
+    ms, refit, fit_ms, acq_ms, n_pseudo = [], [], [], [], []
     with threadpool_limits(1):
         for k in range(2 * policy.refit_every + repeats):
             state, _ = step(k)
@@ -140,6 +144,7 @@ def bench_decision(
                 refit.append(bool(d.info["refit"]))
                 fit_ms.append(d.info["fit_ms"])
                 acq_ms.append(d.info["acq_ms"])
+                n_pseudo.append(d.info["n_pseudo"])
         base = _baseline(policy, step, repeats + 2 * policy.refit_every, baseline_repeats)
     ms_a = np.array(ms)
     rf = np.array(refit)
@@ -153,6 +158,7 @@ def bench_decision(
         "p95_ms": p95,
         "fit_ms_p50": float(np.median(fit_ms)),
         "acq_ms_p50": float(np.median(acq_ms)),
+        "pseudo_inputs_p50": float(np.median(n_pseudo)),
     }
     for name, sel in (("refit", rf), ("norefit", ~rf)):
         if sel.any():

@@ -125,7 +125,23 @@ def test_downsamples_to_n_max():
     assert d.info["n"] <= 100 and d.info["n_raw"] == 500
 
 
-@pytest.mark.parametrize(("kw", "match"), [({"alpha": 1.5}, "alpha"), ({"n_max": 3}, "n_max")])
+def test_pseudo_input_cap_thins_peers_points_and_is_exact_when_not_reached():
+    rng_state = np.random.default_rng(4)
+    state = _state(rng_state, n=80, n_peers=30)  # 30 peers' segments: hundreds of pseudo-inputs
+    exact = BayesSwarmPolicy(CASE2, MotionSpec(), seed=1).decide(state)
+    m = int(exact.info["n_pseudo"])
+    assert m > 100
+    loose = BayesSwarmPolicy(CASE2, MotionSpec(), seed=1, pseudo_max=m).decide(state)
+    assert loose.waypoint.tobytes() == exact.waypoint.tobytes()  # cap not reached: no change
+    capped = BayesSwarmPolicy(CASE2, MotionSpec(), seed=1, pseudo_max=50).decide(state)
+    assert capped.info["n_pseudo"] == 50
+    assert CASE2.contains(capped.waypoint).all()
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [({"alpha": 1.5}, "alpha"), ({"n_max": 3}, "n_max"), ({"pseudo_max": 0}, "pseudo_max")],
+)
 def test_bad_parameters(kw, match):
     with pytest.raises(ValueError, match=match):
         BayesSwarmPolicy(CASE2, MotionSpec(), **kw)
