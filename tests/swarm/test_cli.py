@@ -151,3 +151,16 @@ def test_policies_lists_bayes_swarm_and_baselines():
     p = run_cli("policies")
     names = p.stdout.split()
     assert {"bayes-swarm", "random-walk", "levy-walk", "exhaustive", "pso"} <= set(names)
+
+
+def test_closed_stdout_ends_quietly():
+    # `swarm scenarios | head -0`: the reader is gone before the listing is written
+    p = subprocess.Popen(
+        [sys.executable, "-m", "swarm.cli", "scenarios", "show", "case4", "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    p.stdout.close()
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 141, err
+    assert b"Traceback" not in err
