@@ -187,7 +187,7 @@ class Robot:
         self._query_seq = 0
         self._plan_seq = 0
         self.ended: MissionEnd | None = None
-        self._knowledge_cache: tuple[int, Any] | None = None
+        self._knowledge_cache: tuple[tuple[int, float, float], Any] | None = None
 
     # -- knowledge and report queryables --------------------------------------------------
 
@@ -204,13 +204,15 @@ class Robot:
         X, y, _ = self._data()
         if len(y) < 2:
             return None
-        if self._knowledge_cache is not None and self._knowledge_cache[0] == len(y):
+        # The thinning keeps points near the robot, so the model depends on where it is too.
+        key = (len(y), float(self.position[0]), float(self.position[1]))
+        if self._knowledge_cache is not None and self._knowledge_cache[0] == key:
             return self._knowledge_cache[1]
         reach = self.cfg.motion.speed_mps * self.cfg.horizon_s
         keep = downsample(X, 400, self.position, near_radius_m=2.0 * reach)
         model = arena_gp(self.cfg.arena, self.cfg.motion)
         model.fit(X[keep], y[keep])
-        self._knowledge_cache = (len(y), model)
+        self._knowledge_cache = (key, model)
         return model
 
     async def _on_knowledge(self, _key: str, payload: bytes) -> bytes:

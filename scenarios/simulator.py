@@ -18,7 +18,6 @@ It is a clock participant (id -1, priority 0): at equal virtual times it acts be
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import math
 from dataclasses import dataclass, field
@@ -243,10 +242,17 @@ class Simulator:
             and self.tracks.get(i, _Track()).death_t is None
             and self.crashes.get(i, math.inf) > t
         ]
-        replies = await asyncio.gather(
-            *(self.query_knowledge(i, self.snapshot_grid, timeout_s=5.0) for i in robots)
-        )
-        self.snapshots[t] = {i: k for i, k in zip(robots, replies, strict=True) if k is not None}
+        # One robot at a time: robots of one process answer on one event loop (~0.2 s each),
+        # so asking them all at once made the last ones miss the timeout. The virtual clock is
+        # held meanwhile, so the wait changes nothing in the mission.
+        taken: dict[int, KnowledgeReply] = {}
+        for i in robots:
+            k = await self.query_knowledge(i, self.snapshot_grid, timeout_s=10.0)
+            if k is not None:
+                taken[i] = k
+            else:
+                log.warning("snapshot at t = %g s: robot %d did not answer", t, i)
+        self.snapshots[t] = taken
 
     # -- metrics -----------------------------------------------------------------------------
 

@@ -191,6 +191,11 @@ def mission_spec(args: argparse.Namespace, run_id: str | None = None):
     faults = FaultConfig.from_args(args.fault, base=scenario.faults or None)
     snapshots = tuple(getattr(args, "snapshot_at", ()) or ())
     t_max = scenario.mission.t_max
+    if snapshots and args.clock != "virtual":
+        raise ConfigError(
+            "--snapshot-at needs the virtual clock (on the wall clock the robots move on while "
+            "the referee asks them, so a snapshot would be neither at its time nor harmless)"
+        )
     if any(t >= t_max for t in snapshots):
         late = ", ".join(f"{t:g}" for t in snapshots if t >= t_max)
         raise ConfigError(f"--snapshot-at: {late} not before the time limit t_max = {t_max:g} s")

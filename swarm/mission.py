@@ -35,6 +35,7 @@ from transport.vclock import VirtualCoordinator
 __all__ = [
     "MissionOutcome",
     "MissionSpec",
+    "host_groups",
     "host_robots",
     "robot_config",
     "robot_policy",
@@ -133,6 +134,16 @@ def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:
         faults=spec.faults,
         crash_at_s=spec.faults.crash_times().get(robot),
     )
+
+
+def host_groups(ids: list[int], n: int, processes: int) -> list[list[int]]:
+    """``ids`` grouped by the process that hosts them (all in one group in-process or with
+    external robots, whose placement the runner does not know)."""
+    if processes <= 0:
+        return [list(ids)] if ids else []
+    wanted = set(ids)
+    groups = [[i for i in part if i in wanted] for part in split_robots(n, processes)]
+    return [g for g in groups if g]
 
 
 def split_robots(n: int, processes: int) -> list[list[int]]:
@@ -313,15 +324,19 @@ async def run_mission(
         reports: dict[int, dict[str, Any]] = {}
         knowledge: dict[int, KnowledgeReply] = {}
 
-        async def collect(i: int) -> None:
-            rep = await sim.query_report(i)
-            if rep is not None:
-                reports[i] = rep
-            k = await sim.query_knowledge(i)
-            if k is not None:
-                knowledge[i] = k
+        async def collect(ids: list[int]) -> None:
+            # One robot at a time per hosting process: a robot answers on its process's event
+            # loop (a 100x100 GP prediction, ~0.2 s), so asking 100 robots of one process at
+            # once made the last ones miss the query timeout.
+            for i in ids:
+                rep = await sim.query_report(i)
+                if rep is not None:
+                    reports[i] = rep
+                k = await sim.query_knowledge(i)
+                if k is not None:
+                    knowledge[i] = k
 
-        await asyncio.gather(*(collect(i) for i in alive_ids))
+        await asyncio.gather(*(collect(g) for g in host_groups(alive_ids, n, processes)))
         bus.put(keys.control(spec.run, "shutdown"), b"1")
         await host.close()
         if coord is not None:

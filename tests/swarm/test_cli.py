@@ -101,6 +101,7 @@ def test_snapshot_at_writes_knowledge_over_time(tmp_path: Path):
         (["run", "case2", "--snapshot-at", "5,,9"], "--snapshot-at: must be comma-separated"),
         (["run", "case2", "--snapshot-at", "-1"], "must be a finite number >= 0 (got '-1')"),
         (["run", "case2", "--snapshot-at", "5,100"], "--snapshot-at: 100 not before"),
+        (["run", "case2", "--snapshot-at", "5", "--clock", "wall"], "needs the virtual clock"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle, capsys):

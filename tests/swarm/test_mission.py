@@ -246,3 +246,36 @@ def test_snapshots_skip_a_crashed_robot():
     out = run_mission_sync(_with_snapshots(make_spec("case2", faults=["crash=1@8"]), (5.0, 12.0)))
     assert sorted(out.snapshots[5.0]) == [0, 1, 2, 3, 4]
     assert sorted(out.snapshots[12.0]) == [0, 2, 3, 4]
+
+
+@pytest.mark.timeout(300)
+def test_every_robot_of_a_large_swarm_in_one_process_reports_its_knowledge():
+    # 60 robots on one event loop: each answers the end-of-mission knowledge query with a GP fit
+    # and a 100x100 prediction (~0.1-0.3 s); asked all at once, the last ones used to miss the
+    # query timeout and vanished from the mapping error.
+    spec = make_spec("smoke", robots=60, policy="random-walk", t_max=24.0)
+    out = run_mission_sync(spec)
+    assert sorted(out.knowledge) == list(range(60))
+    r = assemble_result(out)
+    assert len(r.mapping_rmse_per_robot) == 60 and None not in r.mapping_rmse_per_robot
+
+
+def test_a_snapshot_in_the_last_leg_leaves_a_baselines_final_map_alone():
+    # a baseline has no GP of its own: the robot fits one on request, thinned around where it
+    # is; a snapshot during the last leg must not leave a stale model for the final query
+    spec = make_spec("case1", robots=15, policy="random-walk", t_max=40.0)
+    plain = _result(spec).comparable()
+    out = run_mission_sync(_with_snapshots(make_spec("case1", robots=15, policy="random-walk",
+                                                     t_max=40.0), (39.0,)))  # fmt: skip
+    got = assemble_result(out).comparable()
+    assert max(k.n_obs for k in out.snapshots[39.0].values()) > 400  # thinning is in play
+    got.pop("clock_events"), plain.pop("clock_events")
+    assert got == plain
+
+
+def test_host_groups_follow_the_placement():
+    from swarm.mission import host_groups
+
+    assert host_groups([0, 1, 2, 4, 5], 6, 0) == [[0, 1, 2, 4, 5]]
+    assert host_groups([0, 1, 2, 4, 5], 6, 3) == [[0, 1], [2], [4, 5]]
+    assert host_groups([], 6, 2) == []
