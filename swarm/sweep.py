@@ -219,6 +219,7 @@ def _run_in_pool(
     timeout_s: float,
     on_row: RowFn,
     worker: Callable[..., dict[str, str]] = run_one,
+    grace_s: float = WATCHDOG_GRACE_S,
 ) -> None:
     """Run ``todo`` over ``jobs`` spawned workers, calling ``on_row`` as each one finishes.
 
@@ -227,23 +228,27 @@ def _run_in_pool(
     pool. Which of those killed the worker is unknown, so each is run again alone: a mission that
     breaks its solo pool too is recorded as failed, the others' rows are as if nothing happened.
 
+    A mission still running ``timeout_s + grace_s`` after it started (stuck where its own alarm
+    cannot reach, e.g. in a C call) has its pool's workers killed, which is handled the same way.
+
     Args:
         worker: the function a worker runs per mission (``run_one``; tests pass a picklable
             stand-in).
+        grace_s: the watchdog's margin over ``timeout_s``.
     """
     queue = list(todo)
     while queue:
-        lost, queue = _pool_pass(queue, jobs, timeout_s, on_row, worker)
+        lost, queue = _pool_pass(queue, jobs, timeout_s, on_row, worker, grace_s)
         for run in lost:
-            again, _ = _pool_pass([run], 1, timeout_s, on_row, worker)
+            again, _ = _pool_pass([run], 1, timeout_s, on_row, worker, grace_s)
             if again:
                 on_row(
                     run,
                     {
                         **spec_cells(run),
                         "status": "failed",
-                        "error": "BrokenProcessPool: the worker process died (also when the "
-                        "mission ran alone)",
+                        "error": "BrokenProcessPool: the worker process died or was killed "
+                        f"after {timeout_s + grace_s:g} s (also when the mission ran alone)",
                     },
                 )
 
@@ -254,6 +259,7 @@ def _pool_pass(
     timeout_s: float,
     on_row: RowFn,
     worker: Callable[..., dict[str, str]],
+    grace_s: float,
 ) -> tuple[list[RunSpec], list[RunSpec]]:
     """One pool over ``runs`` until they are done or the pool breaks.
 
@@ -267,6 +273,7 @@ def _pool_pass(
         max_workers=max(1, min(jobs, len(queue))), mp_context=ctx, initializer=_init_worker
     )
     in_flight: dict[cf.Future, RunSpec] = {}
+    started: dict[cf.Future, float] = {}
     lost: list[RunSpec] = []
     try:
         while queue or in_flight:
@@ -276,21 +283,30 @@ def _pool_pass(
                 except cf.process.BrokenProcessPool:
                     break
                 in_flight[fut] = queue.pop(0)
+                started[fut] = time.monotonic()
             if not in_flight:
                 if queue and not lost:  # broke at a submit with nothing running: try it alone
                     lost.append(queue.pop(0))
                 break
+            # The watchdog's deadline is the oldest running mission's, not a fixed wait after
+            # the last completion (a stuck mission would hold its worker while others finish).
+            deadline = min(started[f] for f in in_flight) + timeout_s + grace_s
             done, _ = cf.wait(
-                set(in_flight), timeout=timeout_s + WATCHDOG_GRACE_S, return_when=cf.FIRST_COMPLETED
+                set(in_flight),
+                timeout=max(0.0, deadline - time.monotonic()),
+                return_when=cf.FIRST_COMPLETED,
             )
             if not done:
-                # Every worker is stuck past its own alarm (e.g. in a C call): kill them; the
-                # pool breaks and the runs it held are retried alone.
-                log.error("no mission finished in %.0f s; killing the workers", timeout_s)
+                # A mission is stuck past its own alarm (e.g. in a C call): kill the workers;
+                # the pool breaks and the runs it held are retried alone.
+                log.error("a mission ran past %.0f s; killing the workers", timeout_s + grace_s)
                 for proc in list(getattr(pool, "_processes", {}).values()):
                     proc.kill()
+                # killed: the pool breaks at once; look again only after another grace period
+                started = dict.fromkeys(started, time.monotonic() - timeout_s)
                 continue
             for fut in done:
+                started.pop(fut, None)
                 run = in_flight.pop(fut)
                 try:
                     row = fut.result()

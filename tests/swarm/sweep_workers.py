@@ -19,3 +19,13 @@ def crash_on_one_seed(run: dict, timeout_s: float) -> dict[str, str]:
         os._exit(1)
     time.sleep(0.3)
     return {**spec_cells(spec), "status": "ok"}
+
+
+STUCK_SEED = 2
+
+
+def stuck_on_one_seed(run: dict, timeout_s: float) -> dict[str, str]:
+    """A row for every run, except that the run with ``STUCK_SEED`` never returns."""
+    spec = RunSpec.model_validate(run)
+    time.sleep(600.0 if spec.seed == STUCK_SEED else 0.2)
+    return {**spec_cells(spec), "status": "ok"}

@@ -398,3 +398,21 @@ def test_quick_with_a_sweep_file_is_refused(tmp_path: Path, capsys) -> None:
     # the default directory is the sweep's own name, not its study's
     assert main(["sweep", str(f), "--dry-run"]) == 0
     assert "runs/sweep-mine" in capsys.readouterr().err
+
+
+def test_a_stuck_mission_is_killed_at_its_own_deadline() -> None:
+    from swarm.sweep import _run_in_pool
+    from tests.swarm.sweep_workers import STUCK_SEED, stuck_on_one_seed
+
+    runs = expand(Sweep.parse({"scenarios": ["case2"], "seeds": "0-5"}))
+    rows: list[tuple[str, dict[str, str]]] = []
+    t0 = time.monotonic()
+    _run_in_pool(
+        runs, 2, 1.0, lambda run, row: rows.append((run.run_key, row)), stuck_on_one_seed, 1.0
+    )
+    assert time.monotonic() - t0 < 30.0  # two deadlines of 2 s, pool start-ups; not 600 s
+    status = {k: row["status"] for k, row in rows}
+    assert sorted(status) == sorted(r.run_key for r in runs)
+    bad = next(r.run_key for r in runs if r.seed == STUCK_SEED)
+    assert status.pop(bad) == "failed" and set(status.values()) == {"ok"}
+    assert "killed after 2 s" in dict(rows)[bad]["error"]
