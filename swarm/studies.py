@@ -83,9 +83,10 @@ def alpha_study(quick: bool = False) -> Sweep:
 
 
 SCALABILITY_LARGE_SEEDS = 3
-"""Seeds per swarm size from 30 robots up in the full Study 2 (10 below). A 100-robot mission
-costs minutes of wall time on one core (decisions grow with the peers' pseudo-inputs), so ten
-seeds of each large swarm would take hours on 2 cores; the paper shows one run per size."""
+"""Seeds per swarm size from 30 robots up in the full Study 2 (10 below; sizes 30, 50, 100). A
+100-robot mission costs minutes of wall time on one core (decisions grow with the peers'
+pseudo-inputs), so ten seeds of each large swarm would take hours on 2 cores; the paper shows one
+run per size."""
 
 
 def scalability_study(quick: bool = False) -> Sweep:
@@ -99,7 +100,7 @@ def scalability_study(quick: bool = False) -> Sweep:
             SweepGrid(
                 scenarios=["case4"],
                 alphas=alphas,
-                robots=[30, 50, 75, 100],
+                robots=[30, 50, 100],
                 seeds=f"0-{SCALABILITY_LARGE_SEEDS - 1}",
             ),
         ]
