@@ -230,7 +230,40 @@ def _alpha(rows: Sequence[Row]) -> list[str]:
         lines += [f"### {scenario}", ""]
         lines += _table(["α"] + [f"{n} robots" for n in sizes], body)
         lines.append("")
+        reliable = []
+        for n in sizes:
+            good = [a for a in sorted({a for a, m in cells if m == n}) if _all_found(cells[a, n])]
+            reliable.append(f"{n} robots: {_alpha_set(good, sorted({r['alpha'] for r in srows}))}")
+        lines += [f"Every seed found the source for α in — {'; '.join(reliable)}.", ""]
+        if scenario in PAPER_ALPHA:
+            lines += [f"Paper: {PAPER_ALPHA[scenario]}", ""]
     return lines
+
+
+PAPER_ALPHA = {
+    "case4": "with 10 robots and T_max = 700 s, α > 0.04 does not find the source and the best "
+    "performance needs α < 0.02 (Study 1 text).",
+}
+"""What the paper reports of its Study 1, per case, beside our alpha table."""
+
+
+def _all_found(rows: Sequence[Row]) -> bool:
+    return bool(rows) and all(r["success"] for r in rows)
+
+
+def _alpha_set(alphas: Sequence[float], grid: Sequence[float]) -> str:
+    """``[0.02, 0.04, 0.06, 0.3]`` on the grid 0, 0.02, ... -> ``0.02–0.06, 0.3``: runs of
+    consecutive grid values."""
+    if not alphas:
+        return "none"
+    index = {a: i for i, a in enumerate(grid)}
+    runs: list[list[float]] = []
+    for a in alphas:
+        if runs and index[a] == index[runs[-1][-1]] + 1:
+            runs[-1].append(a)
+        else:
+            runs.append([a])
+    return ", ".join(f"{r[0]:g}" if len(r) == 1 else f"{r[0]:g}–{r[-1]:g}" for r in runs)
 
 
 def _scalability(rows: Sequence[Row]) -> list[str]:
@@ -390,6 +423,10 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   yet its own Study 1 finds that case 4 needs a small alpha. With our acquisition terms (h in
   metres, g normalised), alpha 0.4 on the 48 m arena of case 4 tends to trap the swarm on a local
   peak; the scenario's default alpha (0.1) is the fair setting and is reported separately.
+  The window of alphas that always find the source on case 4 (Study 1) is wider and higher than
+  the paper's (α < 0.02 there): the two terms' relative scale is not the authors' (their code's
+  h and g were not reproduced, see docs/policies.md), so only the shape of the trade-off is
+  comparable: too little exploration traps the swarm on a local peak, none at all never homes in.
 - **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
   in equal strips, one per robot (four quarters for four robots; five robots get five strips), so
   its completion time depends on where the source falls along the lanes of its strip, and it is

@@ -172,3 +172,12 @@ def test_speedup_marks_bounds_and_keeps_small_ratios_readable() -> None:
     assert _speedup(exh, rows([None, None, 30.0], 3000.0)) == "≤ 0.033×"  # policy censored
     assert _speedup(rows([None, None, 1.0], 500.0), rows([10.0], 100.0)) == "≥ 50.0×"
     assert _speedup(rows([None, None], 500.0), rows([None], 100.0)) == "—"  # both bounds
+
+
+def test_alpha_sets_are_runs_on_the_grid() -> None:
+    from swarm.report import _alpha_set
+
+    grid = [0.0, 0.02, 0.04, 0.06, 0.08, 0.1, 0.2, 0.3]
+    assert _alpha_set([0.02, 0.04, 0.08, 0.2], grid) == "0.02–0.04, 0.08, 0.2"
+    assert _alpha_set(grid, grid) == "0–0.3"
+    assert _alpha_set([], grid) == "none"
