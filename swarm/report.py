@@ -427,6 +427,14 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   the paper's (α < 0.02 there): the two terms' relative scale is not the authors' (their code's
   h and g were not reproduced, see docs/policies.md), so only the shape of the trade-off is
   comparable: too little exploration traps the swarm on a local peak, none at all never homes in.
+- **Study 2 at the paper's alpha 0.4 does not reproduce its trend.** On our case 4, alpha 0.4
+  leaves the swarm on a local peak at every size from 10 robots up, so completion time stays at
+  the limit instead of falling by 41 %; the knowledge gain per robot does fall steeply with swarm
+  size, as in the paper (each robot's path overlaps more with its peers' pseudo-inputs). At the
+  scenario's default alpha the swarm finds the source from 5 robots up; there completion time
+  and decisions per robot fall from 2 robots on and then level off, the paper's "saturation
+  owing to the bounds on the arena", and the mapping error is not monotonic in swarm size, as
+  the paper also notes. Sizes from 30 up use 3 seeds (wall time), so their quartiles are rough.
 - **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
   in equal strips, one per robot (four quarters for four robots; five robots get five strips), so
   its completion time depends on where the source falls along the lanes of its strip, and it is
