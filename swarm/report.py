@@ -431,10 +431,11 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   leaves the swarm on a local peak at every size from 10 robots up, so completion time stays at
   the limit instead of falling by 41 %; the knowledge gain per robot does fall steeply with swarm
   size, as in the paper (each robot's path overlaps more with its peers' pseudo-inputs). At the
-  scenario's default alpha the swarm finds the source from 5 robots up; there completion time
-  and decisions per robot fall from 2 robots on and then level off, the paper's "saturation
-  owing to the bounds on the arena", and the mapping error is not monotonic in swarm size, as
-  the paper also notes. Sizes from 30 up use 3 seeds (wall time), so their quartiles are rough.
+  scenario's default alpha the swarm finds the source from 5 robots up, and the changes from 2
+  to 100 robots have the paper's signs and sizes (trend table): completion time and decisions
+  per robot fall steeply from 2 to 5 robots and slowly after, the paper's "saturation owing to
+  the bounds on the arena", and the mapping error is not monotonic in swarm size, as the paper
+  also notes. Sizes from 30 up use 3 seeds (wall time), so their quartiles are rough.
 - **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
   in equal strips, one per robot (four quarters for four robots; five robots get five strips), so
   its completion time depends on where the source falls along the lanes of its strip, and it is
