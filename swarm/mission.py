@@ -278,7 +278,7 @@ async def run_mission(
                 if not alive and pid >= 0 and sim.end is None:
                     # The mission's time now: the coordinator's (the referee's own clock stands
                     # at its last wake-up, possibly long before).
-                    now = coord.schedule.t if coord is not None else sim.p.now()
+                    now = coord.now if coord is not None else sim.p.now()
                     lost.setdefault(pid, now)
                     sim.robot_lost(pid, now)
 

@@ -94,43 +94,31 @@ def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
     focus = out.end.robot if out.end is not None and out.end.robot in out.knowledge else None
     if focus is None:
         focus = min(out.knowledge)
-    k = out.knowledge[focus]
-    shared = {i: _last_broadcast(legs[i], t_end) for i in legs}
-    snap = plot_snapshot(
-        out_dir / "snapshot.png",
-        field=grid,
-        knowledge_mean=k.mean,
-        knowledge_std=k.std,
-        legs=legs,
-        t=t_end,
-        source=tuple(sim.source),
-        focus_robot=focus,
-        shared_until=shared,
-        title=f"{out.spec.scenario.name}: robot {focus} at t = {t_end:.1f} s",
-    )
-    gif = animate_mission(
-        out_dir / "mission.gif", field=grid, legs=legs, t_end=t_end, source=tuple(sim.source)
-    )
-    written = [snap, gif]
-    for t, replies in sorted(out.snapshots.items()):
-        if not replies:
-            continue
-        who = focus if focus in replies else min(replies)
-        k = replies[who]
-        written.append(
-            plot_snapshot(
-                out_dir / f"snapshot_t{t:g}.png",
-                field=grid,
-                knowledge_mean=k.mean,
-                knowledge_std=k.std,
-                legs=legs,
-                t=t,
-                source=tuple(sim.source),
-                focus_robot=who,
-                shared_until={i: _last_broadcast(legs[i], t) for i in legs},
-                title=f"{out.spec.scenario.name}: robot {who} at t = {t:g} s",
-            )
+
+    def snapshot(path: Path, t: float, who: int, k) -> Path:
+        return plot_snapshot(
+            path,
+            field=grid,
+            knowledge_mean=k.mean,
+            knowledge_std=k.std,
+            legs=legs,
+            t=t,
+            source=tuple(sim.source),
+            focus_robot=who,
+            shared_until={i: _last_broadcast(legs[i], t) for i in legs},
+            title=f"{out.spec.scenario.name}: robot {who} at t = {t:.1f} s",
         )
+
+    written = [snapshot(out_dir / "snapshot.png", t_end, focus, out.knowledge[focus])]
+    written.append(
+        animate_mission(
+            out_dir / "mission.gif", field=grid, legs=legs, t_end=t_end, source=tuple(sim.source)
+        )
+    )
+    for t, replies in sorted(out.snapshots.items()):
+        if replies:
+            who = focus if focus in replies else min(replies)
+            written.append(snapshot(out_dir / f"snapshot_t{t:g}.png", t, who, replies[who]))
     return written
 
 

@@ -219,8 +219,9 @@ def _alpha(rows: Sequence[Row]) -> list[str]:
     for scenario, srows in sorted(_group(bs, lambda r: r["scenario"]).items()):
         sizes = sorted({r["robots"] for r in srows})
         cells = _group(srows, lambda r: (r["alpha"], r["robots"]))
+        alphas = sorted({r["alpha"] for r in srows})
         body = []
-        for a in sorted({r["alpha"] for r in srows}):
+        for a in alphas:
             row = [f"{a:g}"]
             for n in sizes:
                 g = cells.get((a, n), [])
@@ -232,8 +233,8 @@ def _alpha(rows: Sequence[Row]) -> list[str]:
         lines.append("")
         reliable = []
         for n in sizes:
-            good = [a for a in sorted({a for a, m in cells if m == n}) if _all_found(cells[a, n])]
-            reliable.append(f"{n} robots: {_alpha_set(good, sorted({r['alpha'] for r in srows}))}")
+            good = [a for a in alphas if _all_found(cells.get((a, n), []))]
+            reliable.append(f"{n} robots: {_alpha_set(good, alphas)}")
         lines += [f"Every seed found the source for α in — {'; '.join(reliable)}.", ""]
         if scenario in PAPER_ALPHA:
             lines += [f"Paper: {PAPER_ALPHA[scenario]}", ""]

@@ -209,6 +209,11 @@ class VirtualCoordinator:
         """The release trace (with ``record=True``)."""
         return self.schedule.log
 
+    @property
+    def now(self) -> float:
+        """The mission's virtual time: that of the latest release."""
+        return self.schedule.t
+
     def stop(self, reason: str = "stopped") -> None:
         """End the mission now."""
         self._finish(reason)
