@@ -1,0 +1,73 @@
+"""Record the golden missions that tests/test_golden.py replays.
+
+Cases 1-4 at their default settings, 5 robots, seeds 0-2, run through the ``swarm`` CLI both in
+one process and with ``--processes 2``; the two placements must agree, and one copy of each
+mission's comparable result, leg trace and message log is kept here. Run from the repository
+root with the package installed::
+
+    python tests/data/golden/record.py
+
+Recorded on 2026-12-16 from commit 9dde921 (before the structure refactor of issue 9), so that
+the refactor can be shown not to change a single seeded result.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+CASES = ("case1", "case2", "case3", "case4")
+SEEDS = (0, 1, 2)
+# Fields that legitimately differ between runs or placements.
+VOLATILE = {
+    "wall_time_s",
+    "startup_s",
+    "decision_ms_p50",
+    "decision_ms_p95",
+    "events_per_s",
+    "processes",
+    "version",
+}
+
+
+def run(case: str, seed: int, processes: int, out: Path) -> dict:
+    cmd = [sys.executable, "-m", "swarm.cli", "run", case, "--seed", str(seed), "--quiet"]
+    cmd += ["--processes", str(processes), "--out", str(out), "--json"]
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout)
+
+
+def comparable(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k not in VOLATILE}
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        for case in CASES:
+            for seed in SEEDS:
+                name = f"{case}-seed{seed}"
+                runs = {}
+                for processes in (0, 2):
+                    out = Path(tmp) / f"{name}-p{processes}"
+                    runs[processes] = (run(case, seed, processes, out), out)
+                (r0, d0), (r2, d2) = runs[0], runs[2]
+                assert comparable(r0) == comparable(r2), f"{name}: placements disagree"
+                for f in ("legs.csv", "messages.csv"):
+                    assert (d0 / f).read_bytes() == (d2 / f).read_bytes(), f"{name}: {f}"
+                dest = HERE / name
+                dest.mkdir(exist_ok=True)
+                (dest / "result.json").write_text(
+                    json.dumps(comparable(r0), indent=1, sort_keys=True) + "\n"
+                )
+                for f in ("legs.csv", "messages.csv"):
+                    shutil.copyfile(d0 / f, dest / f)
+                print(name, "ok", r0["reason"], r0["completion_time_s"], file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
