@@ -41,7 +41,7 @@ def test_mission_matches_recording(name: str, processes: int, tmp_path: Path, ca
     case, seed = name.split("-seed")
     out = tmp_path / "run"
     argv = ["run", case, "--seed", seed, "--processes", str(processes), "--quiet"]
-    status = main([*argv, "--out", str(out), "--json", "--force"])
+    status = main([*argv, "--out", str(out), "--json"])
     assert status == 0
     result = json.loads(capsys.readouterr().out)
     want = json.loads((GOLDEN / name / "result.json").read_text())
