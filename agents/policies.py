@@ -12,12 +12,9 @@ from typing import Any
 from agents.brain.baselines import ExhaustivePolicy, LevyWalkPolicy, PSOPolicy, RandomWalkPolicy
 from agents.brain.bayes_swarm import BayesSwarmPolicy
 from agents.brain.policy import ArenaSpec, MotionSpec, Policy
+from agents.errors import PolicyError
 
 __all__ = ["POLICIES", "PolicyError", "make_policy", "policy_names"]
-
-
-class PolicyError(ValueError):
-    """Raised for an unknown policy name or a parameter the policy does not take."""
 
 
 Factory = Callable[..., Policy]

@@ -29,8 +29,8 @@ from typing import Any
 
 import msgpack
 import numpy as np
-from threadpoolctl import threadpool_limits
 
+from agents.blas import pin_one_blas_thread
 from agents.brain.bayes_swarm import arena_gp
 from agents.brain.downsample import downsample
 from agents.brain.gp import GaussianProcess
@@ -149,13 +149,6 @@ def leg_samples(
     u = (ts - t_start) / duration
     pts = start[None, :] + u[:, None] * (end - start)[None, :]
     return ts, pts
-
-
-def _pin_one_blas_thread() -> None:
-    """Limit BLAS to one thread in this process (not restored: the robots of a process share
-    it, and an outer context may have restored an earlier limit, so every robot re-applies it).
-    """
-    threadpool_limits(1)
 
 
 class Robot:
@@ -296,9 +289,7 @@ class Robot:
     async def run(self) -> RobotStats:
         """Run the robot until the mission ends or it crashes; returns its counters."""
         await self.p.start()
-        # One BLAS thread: with two, numpy's and scipy's OpenBLAS pools fight over the cores and
-        # a decision gets ~30x slower (notes/gp-performance.md); results must not depend on it.
-        _pin_one_blas_thread()
+        pin_one_blas_thread()  # ~30x faster decisions, and results independent of the machine
         try:
             await self._loop()
         except MissionOver:

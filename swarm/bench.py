@@ -20,12 +20,11 @@ __all__ = ["bench_decision", "bench_mission", "bench_transport", "run_bench"]
 
 
 def bench_decision(repeats: int = 30) -> dict[str, Any]:
-    from threadpoolctl import threadpool_limits
-
+    from agents.blas import pin_one_blas_thread
     from agents.brain.bench import bench_decision as _bench
 
-    with threadpool_limits(1):
-        return _bench(n=400, peers=4, repeats=repeats)
+    pin_one_blas_thread()
+    return _bench(n=400, peers=4, repeats=repeats)
 
 
 def bench_transport(repeats: int = 1) -> dict[str, Any]:
@@ -52,7 +51,7 @@ def bench_transport(repeats: int = 1) -> dict[str, Any]:
 def _one_mission(name: str, robots: int, seed: int = 0) -> dict[str, Any]:
     from scenarios import load_scenario
     from swarm.mission import MissionSpec, run_mission_sync
-    from swarm.results import assemble_result
+    from swarm.mission.result import assemble_result
 
     sc = load_scenario(name).with_overrides(robots=robots, seed=seed)
     t0 = time.perf_counter()

@@ -31,7 +31,7 @@ VOLATILE = {
 
 
 def test_golden_set_is_complete() -> None:
-    assert CASES == [f"case{c}-seed{s}" for c in range(1, 5) for s in range(3)]
+    assert [f"case{c}-seed{s}" for c in range(1, 5) for s in range(3)] == CASES
 
 
 @pytest.mark.timeout(300)

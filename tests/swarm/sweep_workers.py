@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 import time
 
-from swarm.grid import RunSpec
-from swarm.sweep_table import spec_cells
+from swarm.sweep.grid import RunSpec
+from swarm.sweep.table import spec_cells
 
 CRASHING_SEED = 3
 

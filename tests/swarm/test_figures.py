@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm.figures import detect_studies, fault_value, plot_dir, quartiles, time_to_find
-from swarm.grid import RunSpec, expand
-from swarm.report import write_report
-from swarm.studies import study
-from swarm.sweep_table import SWEEP_JSON, ResultsWriter, cell, load_results, spec_cells
+from swarm.analysis.figures import detect_studies, fault_value, plot_dir, quartiles, time_to_find
+from swarm.analysis.report import write_report
+from swarm.sweep.grid import RunSpec, expand
+from swarm.sweep.studies import study
+from swarm.sweep.table import SWEEP_JSON, ResultsWriter, cell, load_results, spec_cells
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -118,7 +118,7 @@ def test_report_has_tables_paper_numbers_and_figures(tmp_path: Path) -> None:
 
 
 def test_scalability_trend_compares_smallest_and_largest_swarm_with_the_paper() -> None:
-    from swarm.report import _scalability_trend
+    from swarm.analysis.report import _scalability_trend
 
     def row(n: int, seed: int, t: float | None, dec: float, gain: float, rmse: float) -> dict:
         return {
@@ -142,7 +142,7 @@ def test_scalability_trend_compares_smallest_and_largest_swarm_with_the_paper() 
 
 
 def test_observability_table_keeps_scenarios_and_swarm_sizes_apart() -> None:
-    from swarm.report import _observability
+    from swarm.analysis.report import _observability
 
     def row(scenario: str, n: int, loss: float, t: float) -> dict:
         return {
@@ -162,7 +162,7 @@ def test_observability_table_keeps_scenarios_and_swarm_sizes_apart() -> None:
 
 
 def test_speedup_marks_bounds_and_keeps_small_ratios_readable() -> None:
-    from swarm.report import _speedup
+    from swarm.analysis.report import _speedup
 
     def rows(times: list[float | None], t_max: float) -> list[dict]:
         return [{"success": t is not None, "completion_time_s": t, "t_max_s": t_max} for t in times]
@@ -175,7 +175,7 @@ def test_speedup_marks_bounds_and_keeps_small_ratios_readable() -> None:
 
 
 def test_alpha_sets_are_runs_on_the_grid() -> None:
-    from swarm.report import _alpha_set
+    from swarm.analysis.report import _alpha_set
 
     grid = [0.0, 0.02, 0.04, 0.06, 0.08, 0.1, 0.2, 0.3]
     assert _alpha_set([0.02, 0.04, 0.08, 0.2], grid) == "0.02–0.04, 0.08, 0.2"

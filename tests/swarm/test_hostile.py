@@ -10,8 +10,8 @@ import struct
 
 import msgpack
 
-from swarm.mission import run_mission
-from swarm.results import assemble_result
+from swarm.mission.result import assemble_result
+from swarm.mission.runner import run_mission
 from tests.swarm.conftest import make_spec
 from transport import keys
 from transport.bus import Bus, BusConfig

@@ -9,8 +9,9 @@ import signal
 
 import pytest
 
-from swarm.mission import run_mission, run_mission_sync, split_robots
-from swarm.results import WALL_TIME_FIELDS, assemble_result
+from swarm.mission.placement import split_robots
+from swarm.mission.result import WALL_TIME_FIELDS, assemble_result
+from swarm.mission.runner import run_mission, run_mission_sync
 from tests.swarm.conftest import make_spec
 
 
@@ -274,8 +275,8 @@ def test_a_snapshot_in_the_last_leg_leaves_a_baselines_final_map_alone():
 
 
 def test_host_groups_follow_the_placement():
-    from swarm.mission import host_groups
+    from swarm.mission.placement import InProcess, SpawnedWorkers
 
-    assert host_groups([0, 1, 2, 4, 5], 6, 0) == [[0, 1, 2, 4, 5]]
-    assert host_groups([0, 1, 2, 4, 5], 6, 3) == [[0, 1], [2], [4, 5]]
-    assert host_groups([], 6, 2) == []
+    assert InProcess().groups([0, 1, 2, 4, 5], 6) == [[0, 1, 2, 4, 5]]
+    assert SpawnedWorkers(3).groups([0, 1, 2, 4, 5], 6) == [[0, 1], [2], [4, 5]]
+    assert SpawnedWorkers(2).groups([], 6) == []

@@ -17,8 +17,8 @@ import uuid
 
 import pytest
 
-from swarm.mission import run_mission_sync
-from swarm.results import assemble_result
+from swarm.mission.result import assemble_result
+from swarm.mission.runner import run_mission_sync
 from tests.swarm.conftest import make_spec
 
 PORT = 7447

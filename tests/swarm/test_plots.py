@@ -12,7 +12,7 @@ from matplotlib.colors import to_hex
 from PIL import Image
 
 from scenarios.fields import GaussianMixtureField
-from swarm.plots import (
+from swarm.analysis.plots import (
     SNAPSHOT_PX,
     animate_mission,
     build_snapshot,
@@ -224,7 +224,7 @@ def test_import_leaves_pyplot_and_the_backend_alone():
     # Read the raw rcParams entry: matplotlib.get_backend() would itself import pyplot.
     code = (
         "import sys, matplotlib; raw = lambda: dict.__getitem__(matplotlib.rcParams, 'backend'); "
-        "b = raw(); import swarm.plots; "
+        "b = raw(); import swarm.analysis.plots; "
         "print('matplotlib.pyplot' in sys.modules, raw() == b)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

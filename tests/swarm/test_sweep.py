@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 
 from swarm.cli import main
-from swarm.grid import (
+from swarm.mission.result import MissionResult, package_version
+from swarm.sweep.execute import run_sweep
+from swarm.sweep.grid import (
     Sweep,
     SweepError,
     SweepGrid,
@@ -24,10 +26,8 @@ from swarm.grid import (
     parse_float_range,
     parse_int_range,
 )
-from swarm.results import MissionResult, package_version
-from swarm.studies import BASELINES, CASES, STUDIES, study
-from swarm.sweep import run_sweep
-from swarm.sweep_table import COLUMNS, RESULTS_CSV, load_results, repair_csv
+from swarm.sweep.studies import BASELINES, CASES, STUDIES, study
+from swarm.sweep.table import COLUMNS, RESULTS_CSV, load_results, repair_csv
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -207,6 +207,17 @@ def test_csv_schema_is_stable() -> None:
     assert len(set(COLUMNS)) == len(COLUMNS)
 
 
+def test_repair_upgrades_a_table_of_an_earlier_version(tmp_path: Path) -> None:
+    # Columns are only appended, so an older header is a prefix: its rows get empty new cells.
+    path = tmp_path / RESULTS_CSV
+    old = COLUMNS[:-3]
+    path.write_text(",".join(old) + "\n" + ",".join(["k1", "ok"] + ["x"] * (len(old) - 2)) + "\n")
+    assert repair_csv(path) == {"k1": "ok"}
+    header, row = path.read_text().splitlines()
+    assert header == ",".join(COLUMNS)
+    assert row.split(",")[-4:] == ["x", "", "", ""]
+
+
 def test_repair_cuts_a_partial_last_line(tmp_path: Path) -> None:
     path = tmp_path / RESULTS_CSV
     rows = [",".join(COLUMNS), ",".join(["k1", "ok"] + [""] * (len(COLUMNS) - 2))]
@@ -332,7 +343,7 @@ def test_cli_bad_input_is_one_error_line(
 
 def test_import_has_no_side_effects() -> None:
     code = (
-        "import multiprocessing, sys; import swarm.sweep, swarm.studies, swarm.grid; "
+        "import multiprocessing, sys; import swarm.sweep; "
         "print(multiprocessing.get_start_method(allow_none=True), 'matplotlib' in sys.modules)"
     )
     out = subprocess.run(
@@ -351,7 +362,7 @@ def test_cli_checks_every_setting_before_running(
 
 
 def test_a_worker_that_dies_fails_only_its_own_mission() -> None:
-    from swarm.sweep import _run_in_pool
+    from swarm.sweep.execute import _run_in_pool
     from tests.swarm.sweep_workers import CRASHING_SEED, crash_on_one_seed
 
     runs = expand(Sweep.parse({"scenarios": ["case2"], "seeds": "0-7"}))
@@ -401,7 +412,7 @@ def test_quick_with_a_sweep_file_is_refused(tmp_path: Path, capsys) -> None:
 
 
 def test_a_stuck_mission_is_killed_at_its_own_deadline() -> None:
-    from swarm.sweep import _run_in_pool
+    from swarm.sweep.execute import _run_in_pool
     from tests.swarm.sweep_workers import STUCK_SEED, stuck_on_one_seed
 
     runs = expand(Sweep.parse({"scenarios": ["case2"], "seeds": "0-5"}))

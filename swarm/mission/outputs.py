@@ -7,8 +7,8 @@ import csv
 import json
 from pathlib import Path
 
-from swarm.mission import MissionOutcome
-from swarm.results import MissionResult
+from swarm.mission.result import MissionResult
+from swarm.mission.runner import MissionOutcome
 
 __all__ = ["snapshot_summary", "write_outputs"]
 
@@ -83,7 +83,7 @@ def snapshot_summary(out: MissionOutcome) -> list[dict]:
 
 
 def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
-    from swarm.plots import animate_mission, plot_snapshot
+    from swarm.analysis.plots import animate_mission, plot_snapshot
 
     sim = out.simulator
     grid = sim.field.grid(100)

@@ -1,7 +1,7 @@
 """``swarm sweep``: run a grid of missions in parallel, one CSV row per mission, resumable.
 
-The grid and its expansion are pure (:mod:`swarm.grid`), the table's format is
-:mod:`swarm.sweep_table`, the command line :mod:`swarm.sweep_cli`; this module executes the run
+The grid and its expansion are pure (:mod:`swarm.sweep.grid`), the table's format is
+:mod:`swarm.sweep.table`, the command line :mod:`swarm.cli.sweep`; this module executes the run
 specs:
 
 - missions run in ``jobs`` worker processes (``spawn``, one BLAS thread each), or in this process
@@ -30,8 +30,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from swarm.grid import RunSpec, Sweep, SweepError, expand
-from swarm.sweep_table import (
+from swarm.sweep.grid import RunSpec, Sweep, SweepError, expand
+from swarm.sweep.table import (
     RESULTS_CSV,
     ResultsWriter,
     cell,
@@ -60,22 +60,18 @@ def mission_spec_for(run: RunSpec):
     Raises:
         ScenarioError, ConfigError, PolicyError: a bad scenario, fault or policy parameter.
     """
-    from scenarios import load_scenario
-    from swarm.mission import MissionSpec, robot_policy
-    from transport.faults import FaultConfig
+    from swarm.mission.spec import build_mission_spec
 
-    scenario = load_scenario(run.scenario).with_overrides(
+    return build_mission_spec(
+        run.scenario,
         robots=run.robots,
         alpha=run.alpha,
         policy=run.policy,
         seed=run.seed,
         t_max=run.t_max_s,
         params=dict(run.params) or None,
+        faults=list(run.faults),
     )
-    faults = FaultConfig.from_args(list(run.faults), base=scenario.faults or None)
-    spec = MissionSpec(scenario=scenario, run=MissionSpec.new_run_id(scenario), faults=faults)
-    robot_policy(spec, 0)  # unknown policy or parameter: fail before any mission starts
-    return spec
 
 
 def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict[str, str]:
@@ -89,8 +85,8 @@ def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict
         ``{column: cell}`` with ``status`` ``ok`` and every result field, or ``failed`` and
         ``error`` (the exception's type and message on one line).
     """
-    from swarm.mission import run_mission_sync
-    from swarm.results import assemble_result
+    from swarm.mission.result import assemble_result
+    from swarm.mission.runner import run_mission_sync
 
     t0 = time.perf_counter()
     spec = run if isinstance(run, RunSpec) else RunSpec.model_validate(run)
@@ -141,15 +137,12 @@ def _alarm(timeout_s: float) -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
-_LIMITS: list[Any] = []
-
-
 def _init_worker() -> None:
     """Pool initializer: quiet logging, one BLAS/OpenMP thread in this worker."""
-    from threadpoolctl import threadpool_limits
+    from agents.blas import pin_one_blas_thread
 
     logging.basicConfig(level=logging.WARNING)
-    _LIMITS.append(threadpool_limits(1))
+    pin_one_blas_thread()
 
 
 def _merge_sweep(old: Sweep, new: Sweep, extend: bool, out_dir: Path) -> Sweep:
@@ -184,7 +177,7 @@ RowFn = Callable[[RunSpec, dict[str, str]], None]
 
 
 def _package_version() -> str:
-    from swarm.results import package_version  # not at import: it loads the mission stack
+    from swarm.mission.result import package_version  # not at import: it loads the mission stack
 
     return package_version()
 
@@ -396,9 +389,9 @@ def run_sweep(
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
     if jobs < 0:
         raise SweepError(f"--jobs must be >= 0 (got {jobs})")
-    # Workers are spawned with this environment: one BLAS thread each, set before numpy loads.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    from agents.blas import pin_one_blas_thread
+
+    pin_one_blas_thread()  # workers are spawned with the environment it sets
     with _locked(out):
         meta = read_meta(out) or {}
         if "sweep" in meta:

@@ -13,14 +13,26 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from swarm.mission import MissionOutcome
+from swarm.mission.runner import MissionOutcome
 from transport.codec import Codec, bytes_per_observation
 
-__all__ = ["WALL_TIME_FIELDS", "MissionResult", "assemble_result", "package_version"]
+__all__ = [
+    "RUN_IDENTITY_FIELDS",
+    "VARYING_FIELDS",
+    "WALL_TIME_FIELDS",
+    "MissionResult",
+    "assemble_result",
+    "package_version",
+]
 
 WALL_TIME_FIELDS = frozenset(
     {"wall_time_s", "startup_s", "decision_ms_p50", "decision_ms_p95", "events_per_s"}
 )
+"""Fields measured in wall time: they differ between two runs of one seeded mission."""
+RUN_IDENTITY_FIELDS = frozenset({"run_id", "endpoints", "placement"})
+"""Which run this was and where it ran: unique per run, and never part of the outcome."""
+VARYING_FIELDS = WALL_TIME_FIELDS | RUN_IDENTITY_FIELDS
+"""Everything :meth:`MissionResult.comparable` leaves out."""
 
 
 def package_version() -> str:
@@ -77,18 +89,28 @@ class MissionResult(BaseModel):
     wall_time_s: float
     version: str
     knowledge_gain_mean: float | None = None
+    run_id: str = ""
+    endpoints: list[str] = []
+    placement: str = "in-process"
 
     def comparable(self) -> dict[str, Any]:
-        """The fields that must repeat exactly for a seeded mission (wall times removed)."""
-        return {k: v for k, v in self.model_dump().items() if k not in WALL_TIME_FIELDS}
+        """The fields that must repeat exactly for a seeded mission (``VARYING_FIELDS`` out)."""
+        return {k: v for k, v in self.model_dump().items() if k not in VARYING_FIELDS}
 
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
 
-def assemble_result(out: MissionOutcome, processes: int = 0) -> MissionResult:
-    """Build the result record from a mission outcome."""
+def assemble_result(out: MissionOutcome, processes: int | None = None) -> MissionResult:
+    """Build the result record from a mission outcome.
+
+    Args:
+        out: the outcome.
+        processes: the worker-process count to record (default: the outcome's placement's).
+    """
+    if processes is None:
+        processes = out.processes
     spec, s, sim = out.spec, out.spec.scenario, out.simulator
     n = s.robots.count
     end = out.end
@@ -155,4 +177,7 @@ def assemble_result(out: MissionOutcome, processes: int = 0) -> MissionResult:
         wall_time_s=float(out.wall_time_s),
         version=package_version(),
         knowledge_gain_mean=float(np.mean(gains)) if gains else None,
+        run_id=spec.run,
+        endpoints=list(out.endpoints),
+        placement=out.placement,
     )

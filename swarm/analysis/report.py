@@ -18,7 +18,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from swarm.figures import (
+from swarm.analysis.figures import (
     _group,
     _label_order,
     _ok,
@@ -29,7 +29,7 @@ from swarm.figures import (
     quartiles,
     time_to_find,
 )
-from swarm.sweep_table import load_results, read_meta
+from swarm.sweep.table import load_results, read_meta
 
 __all__ = ["PAPER_SCALABILITY_CHANGE", "PAPER_TABLE", "build_report", "write_report"]
 
@@ -513,7 +513,7 @@ def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "f
         figure_dir: where to copy the figures (created).
         figure_prefix: how the report links to ``figure_dir`` (relative path).
     """
-    from swarm.results import package_version
+    from swarm.mission.result import package_version
 
     dirs = [Path(d) for d in dirs]
     figure_dir.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """``swarm sweep`` and ``swarm report`` on the command line: flags and files to a sweep, run it.
 
 The grid comes from a TOML file (:func:`swarm.grid.load_sweep_file`), a predefined study
-(:mod:`swarm.studies`) or the grid flags; :mod:`swarm.sweep` runs it.
+(:mod:`swarm.sweep.studies`) or the grid flags; :mod:`swarm.sweep.execute` runs it.
 """
 
 from __future__ import annotations
@@ -13,8 +13,9 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from swarm.argtypes import NONNEG_INT, POSITIVE_FLOAT, TIMEOUT_S
-from swarm.grid import (
+from swarm.cli.argtypes import NONNEG_INT, POSITIVE_FLOAT, TIMEOUT_S, parse_params
+from swarm.sweep.execute import mission_spec_for, run_sweep
+from swarm.sweep.grid import (
     RunSpec,
     Sweep,
     SweepError,
@@ -23,13 +24,13 @@ from swarm.grid import (
     parse_float_range,
     parse_int_range,
 )
-from swarm.sweep import mission_spec_for, run_sweep
-from swarm.sweep_table import RESULTS_CSV
+from swarm.sweep.table import RESULTS_CSV
 
 __all__ = [
     "COMMANDS",
-    "add_parser",
+    "add_parsers",
     "check_runs",
+    "cmd_plot",
     "cmd_report",
     "cmd_sweep",
     "sweep_from_args",
@@ -52,17 +53,12 @@ def _alpha_list(text: str) -> list[float | None]:
 
 
 def _params(items: Iterable[str]) -> dict[str, Any]:
-    from swarm.cli import _parse_params
-
-    try:
-        return _parse_params(list(items))
-    except Exception as exc:
-        raise SweepError(str(exc)) from None
+    return parse_params(list(items))
 
 
 def sweep_from_args(args: argparse.Namespace) -> Sweep:
     """The sweep of ``swarm sweep``'s arguments: a file, a study, or the grid flags."""
-    from swarm.studies import STUDIES, study
+    from swarm.sweep.studies import STUDIES, study
 
     grid_flags = {
         "--scenario": args.scenario,
@@ -174,7 +170,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     if not args.no_plot:
-        from swarm.figures import plot_dir
+        from swarm.analysis.figures import plot_dir
 
         for p in plot_dir(out):
             print(f"wrote {p}", file=sys.stderr)
@@ -182,15 +178,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from swarm.report import write_report
+    from swarm.analysis.report import write_report
 
     for p in write_report(args.dirs, args.output):
         print(f"wrote {p}", file=sys.stderr)
     return 0
 
 
-def add_parser(sub: Any) -> None:
-    """Add ``swarm sweep`` and ``swarm report`` to the CLI's subparsers."""
+def add_parsers(sub: Any) -> None:
+    """Add ``sweep``, ``report`` and ``plot`` to the CLI's subparsers."""
     p = sub.add_parser(
         "sweep",
         help="run a grid of missions in parallel (resumable), one CSV row per mission",
@@ -244,8 +240,20 @@ def add_parser(sub: Any) -> None:
         "-o", "--output", type=Path, default=Path("docs/results.md"), help="markdown file"
     )
 
+    plot = sub.add_parser("plot", help="redraw a sweep's figures from its CSV")
+    plot.add_argument("dir", type=Path)
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from swarm.analysis.figures import plot_dir
+
+    for p in plot_dir(args.dir):
+        print(f"wrote {p}", file=sys.stderr)
+    return 0
+
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "sweep": cmd_sweep,
     "report": cmd_report,
+    "plot": cmd_plot,
 }

@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from swarm.grid import RunSpec, SweepError
+from swarm.sweep.grid import RunSpec, SweepError
 
 __all__ = [
     "COLUMNS",
@@ -99,19 +99,22 @@ RESULT_COLUMNS = (
     "wall_time_s",
     "version",
     "knowledge_gain_mean",
+    "run_id",
+    "endpoints",
+    "placement",
 )
-"""The fields of :class:`swarm.results.MissionResult`, in its order (empty in a failed row)."""
+"""The fields of :class:`swarm.mission.MissionResult`, in its order (empty in a failed row)."""
 
 COLUMNS: tuple[str, ...] = SPEC_COLUMNS + RESULT_COLUMNS
 """The header of ``results.csv``. Append new columns at the end only; a test pins the order."""
 
 _STRING_COLUMNS = frozenset(
     {"run_key", "status", "error", "spec_scenario", "spec_policy"}
-    | {"scenario", "policy", "clock", "reason", "version"}
+    | {"scenario", "policy", "clock", "reason", "version", "run_id", "placement"}
 )
 _JSON_COLUMNS = frozenset(
     {"spec_faults", "spec_params", "source", "mapping_rmse_per_robot", "decisions"}
-    | {"distance_per_robot_m", "dropped_by_cause", "lost_robots", "faults"}
+    | {"distance_per_robot_m", "dropped_by_cause", "lost_robots", "faults", "endpoints"}
 )
 
 
@@ -174,8 +177,13 @@ def repair_csv(path: Path) -> dict[str, str]:
     A kill can leave a trailing partial line; it is cut off (the mission is run again). Rows are
     one line each (cells never hold a newline), so only the last line can be partial.
 
+    A table written by an earlier version, whose header is a prefix of :data:`COLUMNS` (columns
+    are only ever appended), is upgraded in place: the new header, and empty cells for the new
+    columns of its rows.
+
     Raises:
-        SweepError: the header is not :data:`COLUMNS`, or a complete row is malformed.
+        SweepError: the header is neither :data:`COLUMNS` nor a prefix of it, or a complete row
+            is malformed.
     """
     if not path.exists():
         return {}
@@ -190,6 +198,9 @@ def repair_csv(path: Path) -> dict[str, str]:
         return {}
     reader = csv.reader(io.StringIO(data.decode("utf-8"), newline=""))
     header = next(reader)
+    if len(header) < len(COLUMNS) and tuple(header) == COLUMNS[: len(header)]:
+        _upgrade(path, len(COLUMNS) - len(header))
+        return repair_csv(path)
     if tuple(header) != COLUMNS:
         raise SweepError(
             f"{path} has other columns than this version writes; start a new --out directory"
@@ -200,6 +211,19 @@ def repair_csv(path: Path) -> dict[str, str]:
             raise SweepError(f"{path}:{n}: {len(row)} cells, expected {len(COLUMNS)}")
         done[row[0]] = row[1]
     return done
+
+
+def _upgrade(path: Path, extra: int) -> None:
+    """Rewrite an older table with the current header and ``extra`` empty cells per row."""
+    with path.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.reader(f))
+    log.warning("%s: adding %d columns of this version (left empty in old rows)", path, extra)
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(COLUMNS)
+        w.writerows(row + [""] * extra for row in rows[1:] if row)
+    tmp.replace(path)
 
 
 class ResultsWriter:

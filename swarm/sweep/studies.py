@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from swarm.grid import Sweep, SweepGrid
+from swarm.sweep.grid import Sweep, SweepGrid
 
 __all__ = [
     "BASELINES",

@@ -30,7 +30,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from swarm.sweep_table import load_results, read_meta
+from swarm.sweep.table import load_results, read_meta
 
 __all__ = [
     "DRAWERS",

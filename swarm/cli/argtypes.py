@@ -9,15 +9,20 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from typing import Any
+
+from swarm.errors import UsageError
 
 __all__ = [
     "FRACTION",
+    "ID_RANGE",
     "NONNEG_INT",
     "POSITIVE_FLOAT",
     "POSITIVE_INT",
     "TIMEOUT_S",
     "TIMES",
     "number",
+    "parse_params",
 ]
 
 
@@ -74,3 +79,49 @@ def times(text: str) -> tuple[float, ...]:
 
 
 TIMES = times
+
+
+def id_range(text: str) -> list[int]:
+    """``0-9`` or ``0,2,5-7`` -> sorted unique robot ids."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.partition("-")
+            a, b = int(lo), int(hi) if hi else int(lo)
+            if a < 0 or b < a or b - a > 1_000_000:
+                raise ValueError
+            out.extend(range(a, b + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be robot ids like 0-9 or 0,2,5-7 (got {text!r})"
+        ) from None
+    return sorted(set(out))
+
+
+ID_RANGE = id_range
+
+
+def parse_params(items: list[str], flag: str = "--param") -> dict[str, Any]:
+    """``["refit_every=2", "exact=true"]`` -> ``{"refit_every": 2, "exact": True}``.
+
+    Values are read as an int, else a float, else ``true``/``false``, else kept as a string.
+
+    Raises:
+        UsageError: an item is not ``KEY=VALUE``.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"{flag} must be KEY=VALUE (got {item!r})")
+        value: Any = text
+        for conv in (int, float):
+            try:
+                value = conv(text)
+                break
+            except ValueError:
+                continue
+        if text.lower() in ("true", "false"):
+            value = text.lower() == "true"
+        out[key] = value
+    return out

@@ -25,6 +25,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from swarm.errors import SweepError
+
 __all__ = [
     "RunSpec",
     "Sweep",
@@ -42,11 +44,6 @@ ROUND_DIGITS = 10
 """Range values are rounded to this many decimals (``0:1:0.1`` gives exactly 0.3)."""
 MAX_RANGE = 100_000
 """Refuse ranges longer than this (a typo such as ``0:1:0.00001`` is not a sweep)."""
-
-
-class SweepError(ValueError):
-    """Raised for a bad sweep: a malformed range, a bad grid value or sweep file, or an output
-    directory that holds a different sweep. The CLI prints it as one ``error:`` line, exit 2."""
 
 
 ParamValue = bool | int | float | str

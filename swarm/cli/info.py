@@ -1,0 +1,131 @@
+"""``swarm scenarios``, ``policies`` and ``bench``: what is installed, and how fast it runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Callable
+from typing import Any
+
+from swarm.cli.argtypes import POSITIVE_INT
+from swarm.errors import UsageError
+
+__all__ = ["COMMANDS", "add_parsers"]
+
+
+def add_parsers(sub: Any) -> None:
+    """Add ``scenarios``, ``policies`` and ``bench`` to the CLI's subparsers."""
+    sc = sub.add_parser("scenarios", help="list the built-in scenarios, or show one")
+    sc.add_argument("action", nargs="?", choices=["list", "show"], default="list")
+    sc.add_argument("name", nargs="?")
+    sc.add_argument("--json", action="store_true")
+
+    sub.add_parser("policies", help="list the search policies")
+
+    bench = sub.add_parser("bench", help="performance figures as JSON")
+    bench.add_argument("what", choices=["decision", "transport", "mission", "all"])
+    bench.add_argument("--json", action="store_true", help="(always JSON; accepted for clarity)")
+    bench.add_argument("--repeats", type=POSITIVE_INT, default=30)
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from scenarios import GaussianMixtureField, builtin_names, load_scenario
+
+    if args.action == "list":
+        rows = []
+        for name in builtin_names():
+            s = load_scenario(name)
+            rows.append((name, s.description, s.robots.count, s.mission.t_max, s.policy.alpha))
+        if args.json:
+            print(
+                json.dumps(
+                    [
+                        dict(
+                            zip(
+                                ["name", "description", "robots", "t_max_s", "alpha"],
+                                r,
+                                strict=True,
+                            )
+                        )
+                        for r in rows
+                    ]
+                )
+            )
+            return 0
+        from rich.console import Console
+        from rich.table import Table
+
+        t = Table(title="built-in scenarios")
+        for col in ("name", "description", "robots", "t_max (s)", "default α"):
+            t.add_column(col)
+        for r in rows:
+            t.add_row(r[0], r[1], str(r[2]), f"{r[3]:g}", f"{r[4]:g}")
+        Console().print(t)
+        return 0
+    if not args.name:
+        raise UsageError("'swarm scenarios show' needs a scenario name or path")
+    s = load_scenario(args.name)
+    f = GaussianMixtureField.from_scenario(s)
+    src, val = f.global_source()
+    maxima = [(list(map(float, loc)), float(v)) for loc, v in f.local_maxima()]
+    info = {
+        "name": s.name,
+        "description": s.description,
+        "arena": [list(b) for b in s.arena.bounds],
+        "source": {"location": [float(src[0]), float(src[1])], "value": float(val)},
+        "local_maxima": [{"location": loc, "value": v} for loc, v in maxima[1:]],
+        "robots": s.robots.model_dump(),
+        "mission": s.mission.model_dump(),
+        "policy": s.policy.model_dump(),
+        "faults": s.faults,
+        "seed": s.seed,
+    }
+    if args.json:
+        print(json.dumps(info))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{s.name}: {s.description}", show_header=False)
+    t.add_row("arena (m)", str(info["arena"]))
+    t.add_row("global source", f"({src[0]:.4f}, {src[1]:.4f}), f = {val:.5f}")
+    for k, m in enumerate(info["local_maxima"], 1):
+        loc = m["location"]
+        t.add_row(f"local max {k}", f"({loc[0]:.3f}, {loc[1]:.3f}), f = {m['value']:.4f}")
+    r = s.robots
+    t.add_row(
+        "robots",
+        f"{r.count} from {tuple(r.start)}, V = {r.speed} m/s, "
+        f"{r.sample_rate} Hz, spread {r.spread_deg:g}°",
+    )
+    m = s.mission
+    t.add_row(
+        "mission",
+        f"ε = {m.epsilon} m, t_max = {m.t_max:g} s, horizons "
+        f"{m.first_horizon:g} s then {m.horizon:g} s",
+    )
+    t.add_row("policy", f"{s.policy.name}, α = {s.policy.alpha:g}, n_max = {s.policy.n_max}")
+    Console().print(t)
+    return 0
+
+
+def cmd_policies(_args: argparse.Namespace) -> int:
+    from agents.policies import policy_names
+
+    for name in policy_names():
+        print(name)
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from swarm.bench import run_bench
+
+    print(json.dumps(run_bench(args.what, repeats=args.repeats)))
+    return 0
+
+
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "scenarios": cmd_scenarios,
+    "policies": cmd_policies,
+    "bench": cmd_bench,
+}

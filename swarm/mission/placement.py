@@ -1,0 +1,187 @@
+"""Where a mission's robots run: one interface, three placements.
+
+The runner (:func:`swarm.mission.run_mission`) opens the mission's bus, starts the coordinator
+and the simulator, and leaves the robots to a :class:`Placement`:
+
+- :class:`InProcess` — every robot an asyncio task of this process, on one embedded session;
+- :class:`SpawnedWorkers` — ``P`` spawned worker processes (never fork: see ``notes/zenoh.md``),
+  each hosting a contiguous share of the robots on a client session of a loopback hub;
+- :class:`External` — the robots run elsewhere (``swarm agents`` on other machines); the runner
+  only waits for them on the bus it was given.
+
+A new placement (a cluster scheduler, containers) implements the four methods below; the runner
+does not change. The placement never changes a result: the virtual clock makes a seeded mission
+the same wherever its robots run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import multiprocessing as mp
+from abc import ABC, abstractmethod
+from typing import Any
+
+from swarm.mission.spec import MissionSpec
+from transport.bus import Bus, BusConfig
+from transport.clock import ClockHost
+
+__all__ = [
+    "External",
+    "InProcess",
+    "Placement",
+    "SpawnedWorkers",
+    "placement_for",
+    "split_robots",
+]
+
+log = logging.getLogger(__name__)
+
+ROBOT_EXIT_WAIT_S = 30.0
+"""How long the runner waits for robots to wind down after the mission's end."""
+WORKER_EXIT_WAIT_S = 10.0
+"""How long a worker process may take to exit after the shutdown before it is terminated."""
+
+
+def split_robots(n: int, processes: int) -> list[list[int]]:
+    """Contiguous shares of ``range(n)`` for ``processes`` workers (consecutive ids together)."""
+    processes = max(1, min(processes, n))
+    base, extra = divmod(n, processes)
+    shares, start = [], 0
+    for i in range(processes):
+        size = base + (1 if i < extra else 0)
+        shares.append(list(range(start, start + size)))
+        start += size
+    return shares
+
+
+class Placement(ABC):
+    """Where the robots of one mission run.
+
+    Life cycle, driven by the runner: :meth:`bus_config` (before the bus opens), :meth:`start`
+    (after the coordinator and the simulator exist), :meth:`join` (after the mission's end),
+    :meth:`close` (after the runner told every host to shut down).
+    """
+
+    name: str = "placement"
+
+    @property
+    def processes(self) -> int:
+        """Worker processes this placement starts (0: none; recorded in the result)."""
+        return 0
+
+    @abstractmethod
+    def bus_config(self) -> BusConfig:
+        """The bus the runner opens when the caller gives none."""
+
+    def groups(self, ids: list[int], n: int) -> list[list[int]]:
+        """``ids`` grouped by the process that hosts them.
+
+        The runner asks one robot per group at a time for its knowledge (a robot answers on its
+        process's event loop), the groups in parallel. Default: all in one group.
+        """
+        return [list(ids)] if ids else []
+
+    @abstractmethod
+    async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
+        """Start the robots (or let them join): ``bus`` and ``host`` are the runner's."""
+
+    async def join(self) -> None:  # noqa: B027 - optional hook
+        """Wait for robots hosted by this process to finish after the end (re-raising a crash)."""
+
+    async def close(self) -> None:  # noqa: B027 - optional hook
+        """Release what :meth:`start` acquired (processes, tasks), after the shutdown."""
+
+
+class InProcess(Placement):
+    """Every robot an asyncio task of the runner's process, on its embedded session."""
+
+    name = "in-process"
+
+    def __init__(self) -> None:
+        self._tasks: list[asyncio.Future] = []
+
+    def bus_config(self) -> BusConfig:
+        return BusConfig.embedded()
+
+    async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
+        from swarm.mission.hosting import build_robots
+
+        robots = build_robots(bus, host, spec, list(range(spec.scenario.robots.count)))
+        self._tasks = [asyncio.ensure_future(r.run()) for r in robots]
+
+    async def join(self) -> None:
+        if not self._tasks:
+            return
+        await asyncio.wait_for(
+            asyncio.gather(*self._tasks, return_exceptions=True), ROBOT_EXIT_WAIT_S
+        )
+        for t in self._tasks:
+            if t.exception() is not None:
+                raise t.exception()
+
+
+class SpawnedWorkers(Placement):
+    """``processes`` spawned workers on a loopback hub, each hosting contiguous robot ids."""
+
+    name = "spawned-workers"
+
+    def __init__(self, processes: int) -> None:
+        if processes < 1:
+            raise ValueError(f"'processes' must be >= 1 (got {processes!r})")
+        self._processes = int(processes)
+        self._procs: list[Any] = []
+
+    @property
+    def processes(self) -> int:
+        return self._processes
+
+    def bus_config(self) -> BusConfig:
+        return BusConfig.hub(["tcp/127.0.0.1:0"])
+
+    def groups(self, ids: list[int], n: int) -> list[list[int]]:
+        wanted = set(ids)
+        groups = [[i for i in part if i in wanted] for part in split_robots(n, self._processes)]
+        return [g for g in groups if g]
+
+    async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
+        from agents.blas import pin_one_blas_thread
+        from swarm.mission.hosting import worker_main
+
+        pin_one_blas_thread()  # the workers inherit the environment it sets
+        ctx = mp.get_context("spawn")
+        for ids in split_robots(spec.scenario.robots.count, self._processes):
+            proc = ctx.Process(
+                target=worker_main, args=(bus.locators, spec.to_json(), ids), daemon=True
+            )
+            proc.start()
+            self._procs.append(proc)
+
+    async def close(self) -> None:
+        for proc in self._procs:
+            await asyncio.to_thread(proc.join, WORKER_EXIT_WAIT_S)
+            if proc.is_alive():
+                log.warning("worker %s did not exit; terminating", proc.pid)
+                proc.terminate()
+
+
+class External(Placement):
+    """The robots run elsewhere (``swarm agents``); the runner waits for them to join."""
+
+    name = "external"
+
+    def __init__(self, bus_config: BusConfig) -> None:
+        self._bus_config = bus_config
+
+    def bus_config(self) -> BusConfig:
+        return self._bus_config
+
+    async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
+        return None
+
+
+def placement_for(processes: int) -> Placement:
+    """:class:`InProcess` for 0, else :class:`SpawnedWorkers` with ``processes`` workers."""
+    if processes < 0:
+        raise ValueError(f"'processes' must be >= 0 (got {processes!r})")
+    return InProcess() if processes == 0 else SpawnedWorkers(processes)
