@@ -11,8 +11,9 @@ from typing import Any
 
 from agents.brain.baselines import ExhaustivePolicy, LevyWalkPolicy, PSOPolicy, RandomWalkPolicy
 from agents.brain.bayes_swarm import BayesSwarmPolicy
-from agents.brain.policy import ArenaSpec, MotionSpec, Policy
+from agents.brain.policy import MotionSpec, Policy
 from agents.errors import PolicyError
+from transport.geometry import Arena
 
 __all__ = ["POLICIES", "PolicyError", "make_policy", "policy_names"]
 
@@ -21,7 +22,7 @@ Factory = Callable[..., Policy]
 
 
 def _bayes_swarm(
-    arena: ArenaSpec,
+    arena: Arena,
     motion: MotionSpec,
     *,
     alpha: float,
@@ -38,7 +39,7 @@ def _baseline(cls: type) -> Factory:
     """A factory for a baseline: alpha and n_max are Bayes-Swarm's and ignored."""
 
     def factory(
-        arena: ArenaSpec,
+        arena: Arena,
         motion: MotionSpec,
         *,
         alpha: float,
@@ -70,7 +71,7 @@ def policy_names() -> list[str]:
 
 def make_policy(
     name: str,
-    arena: ArenaSpec,
+    arena: Arena,
     motion: MotionSpec,
     *,
     alpha: float = 0.4,

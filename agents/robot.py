@@ -34,7 +34,7 @@ from agents.blas import pin_one_blas_thread
 from agents.brain.bayes_swarm import arena_gp
 from agents.brain.downsample import downsample
 from agents.brain.gp import GaussianProcess
-from agents.brain.policy import ArenaSpec, DecisionState, MotionSpec, Policy
+from agents.brain.policy import DecisionState, MotionSpec, Policy
 from agents.observations import ObservationLog
 from transport import keys
 from transport.bus import Bus
@@ -42,6 +42,7 @@ from transport.clock import MissionOver, Participant
 from transport.codec import Codec
 from transport.errors import DecodeError
 from transport.faults import FaultConfig, FaultInjector
+from transport.geometry import Arena, Segment, Track, leg_samples
 from transport.messages import (
     FieldQuery,
     FieldReading,
@@ -52,7 +53,7 @@ from transport.messages import (
     Plan,
 )
 
-__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "RobotStats", "leg_samples"]
+__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "RobotStats"]
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +91,7 @@ class RobotConfig:
     robot: int
     n_robots: int
     start: tuple[float, float]
-    arena: ArenaSpec
+    arena: Arena
     motion: MotionSpec
     first_horizon_s: float = 4.0
     horizon_s: float = 10.0
@@ -133,24 +134,6 @@ class RobotStats:
     gain_count: int = 0
 
 
-def leg_samples(
-    start: np.ndarray, end: np.ndarray, t_start: float, t_end: float, rate_hz: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sample times and positions along a straight leg at ``rate_hz``.
-
-    Samples are taken at ``t_start + j / rate_hz`` for ``j = 1 .. floor((t_end - t_start) *
-    rate_hz)``: a 4 s first leg at 1 Hz gives 4 observations, as in the paper's snapshot.
-    """
-    duration = t_end - t_start
-    m = math.floor(duration * rate_hz + 1e-9)
-    if m <= 0 or duration <= 0:
-        return np.empty(0), np.empty((0, 2))
-    ts = t_start + np.arange(1, m + 1) / rate_hz
-    u = (ts - t_start) / duration
-    pts = start[None, :] + u[:, None] * (end - start)[None, :]
-    return ts, pts
-
-
 class Robot:
     """One robot's runtime.
 
@@ -173,7 +156,7 @@ class Robot:
         self.stats = RobotStats()
         self.position = np.asarray(config.start, dtype=float)
         self._obs = ObservationLog()
-        self._legs: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # t0, t1, a, b
+        self.track = Track()  # the legs driven and the one under way
         self._peers: dict[int, _PeerPlan] = {}
         self._pending: list[tuple[float, int, int, Plan]] = []
         self._samples = 0
@@ -262,7 +245,7 @@ class Robot:
                 for k, v in sorted(self._peers.items())
             },
             "legs": [
-                [t0, t1, list(map(float, a)), list(map(float, b))] for t0, t1, a, b in self._legs
+                [t0, t1, list(map(float, a)), list(map(float, b))] for t0, t1, a, b in self.track
             ],
         }
         return msgpack.packb(report)
@@ -277,12 +260,7 @@ class Robot:
 
     def position_at(self, t: float) -> np.ndarray:
         """Where this robot was (or is planned to be) at virtual time ``t``."""
-        for t0, t1, a, b in reversed(self._legs):
-            if t0 <= t:
-                if t >= t1 or t1 <= t0:
-                    return b.copy()
-                return a + (b - a) * ((t - t0) / (t1 - t0))
-        return np.asarray(self.cfg.start, dtype=float)
+        return self.track.position_at(t, before=self.cfg.start)
 
     # -- the loop -------------------------------------------------------------------------
 
@@ -321,14 +299,14 @@ class Robot:
                 waypoint = self.position.copy()
                 dist, t1 = 0.0, t0 + 1.0 / cfg.motion.sample_rate_hz
             start = self.position.copy()
-            self._legs.append((t0, t1, start, waypoint.copy()))
+            self.track.append(Segment(t0, t1, start, waypoint.copy()))
             self.p.publish(
                 LEG,
                 self.codec.encode(
                     Leg(
                         run=cfg.run,
                         sender=cfg.robot,
-                        seq=len(self._legs) - 1,
+                        seq=len(self.track) - 1,
                         t=t0,
                         start=tuple(start),
                         end=tuple(waypoint),
@@ -373,13 +351,11 @@ class Robot:
         return self.ended is not None
 
     def _truncate_last_leg(self, t: float) -> None:
-        if not self._legs:
+        if not self.track:
             return
-        t0, t1, a, _b = self._legs[-1]
-        pos = self.position_at(min(max(t, t0), t1))
-        self._legs[-1] = (t0, min(max(t, t0), t1), a, pos)
-        self.stats.distance_m += float(np.linalg.norm(pos - a))
-        self.position = pos
+        leg = self.track.truncate_last(t)
+        self.stats.distance_m += leg.length
+        self.position = leg.end.copy()
 
     def _broadcast(self, waypoint: np.ndarray, X: np.ndarray, y: np.ndarray, k: int) -> None:
         cfg = self.cfg
@@ -390,7 +366,7 @@ class Robot:
             t=self.p.now(),
             position=tuple(self.position),
             waypoint=tuple(waypoint),
-            previous_waypoint=tuple(self._legs[-1][2]) if self._legs else tuple(self.position),
+            previous_waypoint=tuple(self.track.last.start) if self.track else tuple(self.position),
             obs_X=X,
             obs_y=y,
             decision_index=k,

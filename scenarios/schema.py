@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from pydantic_core import PydanticCustomError
 
 from scenarios.errors import MISSING, Issue, ScenarioError
+from transport.geometry import Arena
 
 __all__ = [
     "Arena",
@@ -64,48 +65,6 @@ def _custom(reason: str, value: Any = MISSING, sub: str = "") -> PydanticCustomE
 
 class _Model(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
-
-
-class Arena(_Model):
-    """The rectangular search arena.
-
-    Attributes:
-        bounds: ``[[xmin, xmax], [ymin, ymax]]`` in metres, each range strictly increasing.
-    """
-
-    bounds: tuple[Point, Point]
-
-    @field_validator("bounds")
-    @classmethod
-    def _ordered(cls, bounds: tuple[Point, Point]) -> tuple[Point, Point]:
-        for i, (lo, hi) in enumerate(bounds):
-            if not lo < hi:
-                axis = "xy"[i]
-                raise _custom(f"{axis}min must be < {axis}max", [lo, hi], sub=f"[{i}]")
-        return bounds
-
-    @property
-    def lower(self) -> tuple[float, float]:
-        """``(xmin, ymin)`` in metres."""
-        return (self.bounds[0][0], self.bounds[1][0])
-
-    @property
-    def upper(self) -> tuple[float, float]:
-        """``(xmax, ymax)`` in metres."""
-        return (self.bounds[0][1], self.bounds[1][1])
-
-    @property
-    def size(self) -> tuple[float, float]:
-        """``(width, height)`` in metres."""
-        return (self.bounds[0][1] - self.bounds[0][0], self.bounds[1][1] - self.bounds[1][0])
-
-    def contains(self, point: tuple[float, float] | list[float]) -> bool:
-        """Whether ``point`` lies in the closed arena."""
-        x, y = point
-        return (
-            self.bounds[0][0] <= x <= self.bounds[0][1]
-            and self.bounds[1][0] <= y <= self.bounds[1][1]
-        )
 
 
 class Peak(_Model):
@@ -212,7 +171,7 @@ class Scenario(_Model):
     Attributes:
         name: short identifier (letters, digits, ``_.-``; 1..64 characters).
         description: free text.
-        arena: see :class:`Arena`.
+        arena: see :class:`transport.geometry.Arena` (the one arena type of every layer).
         field: see :class:`FieldSpec`.
         robots: see :class:`Robots`.
         mission: see :class:`Mission`.
@@ -382,7 +341,7 @@ def _issue(err: Any) -> Issue:
     loc: tuple[Any, ...] = tuple(err["loc"])
     ctx: dict[str, Any] = err.get("ctx") or {}
     value: Any = err.get("input", MISSING)
-    if kind == "scenario":
+    if kind in ("scenario", "field"):  # our own wording (here, or transport.errors.field_error)
         path = _join(_path(loc), ctx.get("sub", ""))
         return Issue(path, ctx["reason"], ctx.get("value", MISSING))
     if kind == "missing":

@@ -32,6 +32,7 @@ from transport.bus import Bus
 from transport.clock import MissionOver, Participant
 from transport.codec import Codec
 from transport.errors import DecodeError
+from transport.geometry import Segment, Track
 from transport.messages import (
     FieldQuery,
     FieldReading,
@@ -42,7 +43,7 @@ from transport.messages import (
 )
 from transport.rng import keyed_rng
 
-__all__ = ["LEG_STREAM", "SIM_STREAMS", "Simulator", "first_hit_time"]
+__all__ = ["LEG_STREAM", "SIM_STREAMS", "RobotTrack", "Simulator", "first_hit_time"]
 
 log = logging.getLogger(__name__)
 
@@ -81,8 +82,14 @@ def first_hit_time(
 
 
 @dataclass
-class _Track:
-    legs: list[tuple[float, float, np.ndarray, np.ndarray]] = field(default_factory=list)
+class RobotTrack:
+    """What the referee knows of one robot: the legs it announced, and when it died (if it did).
+
+    ``legs`` holds every announced leg as published (``legs.csv``); a crash or a death cuts what
+    counts as driven (:meth:`Simulator.legs_travelled`, :meth:`Simulator.distance_m`).
+    """
+
+    legs: Track = field(default_factory=Track)
     death_t: float | None = None
 
 
@@ -123,7 +130,7 @@ class Simulator:
         self.noise_std = float(scenario.field.noise_std)
         self.eps = float(scenario.mission.epsilon)
         self.t_max = float(scenario.mission.t_max)
-        self.tracks: dict[int, _Track] = {}
+        self.tracks: dict[int, RobotTrack] = {}
         self.crashes = dict(crashes or {})
         self.t_hit = math.inf
         self.hit_robot: int | None = None
@@ -174,19 +181,16 @@ class Simulator:
                 self.stats["malformed"] += 1
                 continue
             self.stats["legs"] += 1
-            a, b = np.asarray(leg.start), np.asarray(leg.end)
-            track = self.tracks.setdefault(leg.sender, _Track())
-            track.legs.append((leg.t_start, leg.t_end, a, b))
-            t1 = leg.t_end
+            track = self.tracks.setdefault(leg.sender, RobotTrack())
+            seg = track.legs.append(
+                Segment(leg.t_start, leg.t_end, np.asarray(leg.start), np.asarray(leg.end))
+            )
             crash = self.crashes.get(leg.sender)
-            if crash is not None and crash < t1:
-                if crash <= leg.t_start:
+            if crash is not None and crash < seg.t1:
+                if crash <= seg.t0:
                     continue
-                # The robot dies mid-leg: only the part before the crash counts.
-                u = (crash - leg.t_start) / (leg.t_end - leg.t_start)
-                b = a + u * (b - a)
-                t1 = crash
-            hit = first_hit_time(a, b, leg.t_start, t1, self.source, self.eps)
+                seg = seg.truncate(crash)  # the robot dies mid-leg: only what it drove counts
+            hit = first_hit_time(seg.start, seg.end, seg.t0, seg.t1, self.source, self.eps)
             if hit is not None and (hit, leg.sender) < (self.t_hit, self.hit_robot or 0):
                 self.t_hit, self.hit_robot = hit, leg.sender
 
@@ -196,7 +200,7 @@ class Simulator:
         A scheduled crash is exact: the robot died at its crash time, whenever the notice came
         (``t`` is later). An unscheduled death (a killed process) is known only as ``t``.
         """
-        track = self.tracks.setdefault(robot, _Track())
+        track = self.tracks.setdefault(robot, RobotTrack())
         if track.death_t is None:
             track.death_t = min(t, self.crashes.get(robot, math.inf))
 
@@ -239,7 +243,7 @@ class Simulator:
             i
             for i in range(self.scenario.robots.count)
             if i not in self.p.lost
-            and self.tracks.get(i, _Track()).death_t is None
+            and self.tracks.get(i, RobotTrack()).death_t is None
             and self.crashes.get(i, math.inf) > t
         ]
         # One robot at a time: robots of one process answer on one event loop (~0.2 s each),
@@ -262,43 +266,16 @@ class Simulator:
         death = track.death_t if track is not None and track.death_t is not None else math.inf
         return min(death, self.crashes.get(robot, math.inf))
 
-    def legs_travelled(self, robot: int) -> list[tuple[float, float, np.ndarray, np.ndarray]]:
+    def legs_travelled(self, robot: int) -> list[Segment]:
         """The robot's legs as travelled: a leg under way at its crash or death ends there, and
         legs it published but never started are dropped (for figures; legs.csv keeps all)."""
         track = self.tracks.get(robot)
-        if track is None:
-            return []
-        stop = self.stop_time(robot)
-        out = []
-        for t0, t1, a, b in track.legs:
-            if t0 >= stop:
-                break
-            if t1 > stop and t1 > t0:
-                b = a + (b - a) * ((stop - t0) / (t1 - t0))
-                t1 = stop
-            out.append((t0, t1, a, b))
-        return out
+        return track.legs.until(self.stop_time(robot)) if track is not None else []
 
     def distance_m(self, robot: int, t_end: float) -> float:
         """Distance ``robot`` travelled up to ``t_end`` (and its death or scheduled crash)."""
         track = self.tracks.get(robot)
-        if track is None:
-            return 0.0
-        stop = min(
-            t_end,
-            track.death_t if track.death_t is not None else math.inf,
-            self.crashes.get(robot, math.inf),
-        )
-        total = 0.0
-        for t0, t1, a, b in track.legs:
-            if t0 >= stop:
-                break
-            full = float(np.linalg.norm(b - a))
-            if t1 <= stop or t1 <= t0:
-                total += full
-            else:
-                total += full * (stop - t0) / (t1 - t0)
-        return total
+        return track.legs.length(min(t_end, self.stop_time(robot))) if track is not None else 0.0
 
     async def query_knowledge(self, robot: int, n: int = 100, timeout_s: float = 10.0):
         """The robot's GP mean on an n x n grid, or None if it does not answer."""

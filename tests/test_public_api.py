@@ -6,7 +6,17 @@ import importlib
 
 import pytest
 
-PACKAGES = ["transport", "agents", "agents.brain", "scenarios", "swarm"]
+PACKAGES = [
+    "transport",
+    "agents",
+    "agents.brain",
+    "scenarios",
+    "swarm",
+    "swarm.mission",
+    "swarm.sweep",
+    "swarm.analysis",
+    "swarm.cli",
+]
 
 
 @pytest.mark.parametrize("name", PACKAGES)

@@ -1,62 +1,59 @@
-"""Transport: the Zenoh bus, message schemas and codecs, fault injection, clocks, keyed RNG.
+"""Transport: the Zenoh bus, message schemas and codecs, fault injection, clocks, keyed RNG, and
+the pure geometry every layer shares.
 
 Imports nothing else of this project. What users touch::
 
     from transport import Bus, BusConfig, ClockHost, VirtualCoordinator, FaultConfig
+
+Names are loaded on first use (PEP 562), so that importing a pure module (``transport.geometry``,
+``transport.rng``, ``transport.messages``) never imports Zenoh or asyncio: the robot's brain
+imports those modules and must stay free of I/O.
 """
 
-from transport.bus import Bus, BusClosed, BusConfig, Reply, WouldBlock
-from transport.clock import Clock, ClockHost, Envelope, MissionOver, Participant, WallClock
-from transport.codec import Codec, bytes_per_observation, decode, encode
-from transport.errors import ClockError, ConfigError, DecodeError, GateTimeout, TransportError
-from transport.faults import FaultConfig, FaultInjector, Verdict, parse_fault_args
-from transport.messages import (
-    FieldQuery,
-    FieldReading,
-    KnowledgeQuery,
-    KnowledgeReply,
-    Leg,
-    Message,
-    MissionEnd,
-    Plan,
-)
-from transport.rng import keyed_rng, keyed_uniform
-from transport.vclock import VirtualCoordinator
+from __future__ import annotations
 
-__all__ = [
-    "Bus",
-    "BusClosed",
-    "BusConfig",
-    "Clock",
-    "ClockError",
-    "ClockHost",
-    "Codec",
-    "ConfigError",
-    "DecodeError",
-    "Envelope",
-    "FaultConfig",
-    "FaultInjector",
-    "FieldQuery",
-    "FieldReading",
-    "GateTimeout",
-    "KnowledgeQuery",
-    "KnowledgeReply",
-    "Leg",
-    "Message",
-    "MissionEnd",
-    "MissionOver",
-    "Participant",
-    "Plan",
-    "Reply",
-    "TransportError",
-    "Verdict",
-    "VirtualCoordinator",
-    "WallClock",
-    "WouldBlock",
-    "bytes_per_observation",
-    "decode",
-    "encode",
-    "keyed_rng",
-    "keyed_uniform",
-    "parse_fault_args",
-]
+from transport.lazy import lazy_exports as _lazy_exports
+
+_EXPORTS: dict[str, str] = {
+    "Arena": "transport.geometry",
+    "Bus": "transport.bus",
+    "BusClosed": "transport.errors",
+    "BusConfig": "transport.bus",
+    "Clock": "transport.clock",
+    "ClockError": "transport.errors",
+    "ClockHost": "transport.clock",
+    "Codec": "transport.codec",
+    "ConfigError": "transport.errors",
+    "DecodeError": "transport.errors",
+    "Envelope": "transport.clock",
+    "FaultConfig": "transport.faults",
+    "FaultInjector": "transport.faults",
+    "FieldQuery": "transport.messages",
+    "FieldReading": "transport.messages",
+    "GateTimeout": "transport.errors",
+    "KnowledgeQuery": "transport.messages",
+    "KnowledgeReply": "transport.messages",
+    "Leg": "transport.messages",
+    "Message": "transport.messages",
+    "MissionEnd": "transport.messages",
+    "MissionOver": "transport.errors",
+    "Participant": "transport.clock",
+    "Plan": "transport.messages",
+    "Reply": "transport.bus",
+    "Segment": "transport.geometry",
+    "Track": "transport.geometry",
+    "TransportError": "transport.errors",
+    "Verdict": "transport.faults",
+    "VirtualCoordinator": "transport.vclock",
+    "WallClock": "transport.clock",
+    "WouldBlock": "transport.errors",
+    "bytes_per_observation": "transport.codec",
+    "decode": "transport.codec",
+    "encode": "transport.codec",
+    "keyed_rng": "transport.rng",
+    "keyed_uniform": "transport.rng",
+    "parse_fault_args": "transport.faults",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = _lazy_exports(__name__, _EXPORTS, globals())

@@ -37,7 +37,7 @@ from typing import Literal
 
 import zenoh
 
-from transport.errors import TransportError
+from transport.errors import BusClosed, BusError, ConfigError, HubUnreachable, WouldBlock
 
 __all__ = [
     "Bus",
@@ -50,20 +50,40 @@ __all__ = [
     "Subscription",
     "Token",
     "WouldBlock",
+    "check_endpoint",
 ]
 
 log = logging.getLogger(__name__)
 
 Mode = Literal["embedded", "hub", "client", "peer"]
 _ZENOH_MODE = {"embedded": "peer", "hub": "router", "client": "client", "peer": "peer"}
+PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+"""Zenoh link protocols an endpoint may name (``tcp/127.0.0.1:7447``)."""
+MAX_ENDPOINTS = 64
 
 
-class WouldBlock(TransportError):
-    """Raised by :meth:`Subscription.receive_nowait` when nothing is waiting."""
+def check_endpoint(endpoint: str, role: str = "endpoint") -> str:
+    """Return ``endpoint`` if it looks like ``PROTOCOL/ADDRESS``, else raise ConfigError.
 
-
-class BusClosed(TransportError):
-    """Raised when a closed bus (or a closed subscription) is used."""
+    Catches the common mistakes before Zenoh does (with a long trace): a missing protocol
+    (``127.0.0.1:7447``), an unknown one, an empty address.
+    """
+    if not isinstance(endpoint, str) or len(endpoint) > 512:
+        raise ConfigError(f"{role} must be a string like 'tcp/127.0.0.1:7447' (got {endpoint!r})")
+    proto, sep, address = endpoint.partition("/")
+    if not sep:
+        raise ConfigError(
+            f"{role} {endpoint!r} has no protocol; write it as 'tcp/{endpoint}' "
+            f"(protocols: {', '.join(PROTOCOLS)})"
+        )
+    if proto not in PROTOCOLS:
+        raise ConfigError(
+            f"{role} {endpoint!r}: unknown protocol {proto!r} (expected one of "
+            f"{', '.join(PROTOCOLS)})"
+        )
+    if not address.split("#", 1)[0]:
+        raise ConfigError(f"{role} {endpoint!r} has no address after '{proto}/'")
+    return endpoint
 
 
 @dataclass(frozen=True)
@@ -92,18 +112,30 @@ class BusConfig:
 
     def __post_init__(self) -> None:
         if self.mode not in _ZENOH_MODE:
-            raise ValueError(f"'mode' must be one of {sorted(_ZENOH_MODE)} (got {self.mode!r})")
+            raise ConfigError(f"'mode' must be one of {sorted(_ZENOH_MODE)} (got {self.mode!r})")
         object.__setattr__(self, "listen", tuple(self.listen))
         object.__setattr__(self, "connect", tuple(self.connect))
+        if len(self.listen) + len(self.connect) > MAX_ENDPOINTS:
+            raise ConfigError(f"at most {MAX_ENDPOINTS} endpoints (got more)")
+        for e in self.listen:
+            check_endpoint(e, "listen endpoint")
+        for e in self.connect:
+            check_endpoint(e, "connect endpoint")
+        tls = [e for e in (*self.listen, *self.connect) if e.startswith(("tls/", "quic/"))]
+        if tls:
+            raise ConfigError(
+                f"{tls[0]!r}: TLS endpoints need certificates, which this bus was not given "
+                "(pass --tls DIR; see docs/security.md)"
+            )
         if self.mode == "embedded" and (self.listen or self.connect):
-            raise ValueError(
+            raise ConfigError(
                 "an 'embedded' bus has no endpoints (got listen="
                 f"{list(self.listen)}, connect={list(self.connect)}); use mode 'hub' or 'peer'"
             )
         if self.mode == "client" and not self.connect:
-            raise ValueError("a 'client' bus needs 'connect' endpoints (got none)")
+            raise ConfigError("a 'client' bus needs 'connect' endpoints (got none)")
         if self.lease_ms is not None and self.lease_ms <= 0:
-            raise ValueError(f"'lease_ms' must be a positive int (got {self.lease_ms!r})")
+            raise ConfigError(f"'lease_ms' must be a positive int (got {self.lease_ms!r})")
 
     @classmethod
     def embedded(cls) -> BusConfig:
@@ -368,7 +400,8 @@ class Bus:
         """Open the session for ``config`` (default: embedded) on the running loop.
 
         Raises:
-            TransportError: Zenoh refused to open (e.g. a client whose hub is not there).
+            HubUnreachable: a client found nothing to connect to at its endpoints.
+            BusError: Zenoh refused to open for another reason (e.g. a port already taken).
         """
         global _EXIT_HOOK
         config = config or BusConfig()
@@ -376,9 +409,15 @@ class Bus:
         try:
             session = zenoh.open(config.to_zenoh())
         except Exception as exc:  # zenoh.ZError
-            raise TransportError(
+            reason = " ".join(str(exc).split())
+            if config.mode == "client" and "connect" in reason.lower():
+                raise HubUnreachable(
+                    f"no hub answers at {', '.join(config.connect)} (is 'swarm hub' running "
+                    f"there, and reachable from here?)"
+                ) from exc
+            raise BusError(
                 f"cannot open a Zenoh session in mode {config.mode!r} "
-                f"(listen={list(config.listen)}, connect={list(config.connect)}): {exc}"
+                f"(listen={list(config.listen)}, connect={list(config.connect)}): {reason}"
             ) from exc
         bus = cls(session, config, loop)
         _OPEN_BUSES.add(bus)

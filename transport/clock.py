@@ -29,7 +29,7 @@ import msgpack
 
 from transport import keys
 from transport.bus import Bus
-from transport.errors import ClockError, GateTimeout
+from transport.errors import ClockError, GateTimeout, MissionOver
 
 __all__ = [
     "Clock",
@@ -43,13 +43,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-
-class MissionOver(ClockError):
-    """Raised by ``sleep_until`` once the mission has ended (the coordinator said so).
-
-    Leaving an ``async with participant:`` block with it is a normal exit (it is suppressed).
-    """
 
 
 @runtime_checkable

@@ -5,8 +5,13 @@ Every error the transport raises (or, for decoding, returns) is a :class:`Transp
     TransportError
      ├── DecodeError        a payload could not be turned into a message (returned, not raised)
      ├── ConfigError        a fault specification (--fault flag or [faults] table) is invalid
+     ├── BusError           a Zenoh session could not be opened or was used after closing
+     │    ├── BusClosed     a closed bus, subscription or publisher was used
+     │    └── HubUnreachable  nothing answers at the endpoints a client was told to connect to
+     ├── WouldBlock         ``receive_nowait`` found nothing waiting (flow control, not a fault)
      └── ClockError         the clock was used against its invariants
-          └── GateTimeout   a clock gate waited too long for radio messages it was promised
+          ├── GateTimeout   a clock gate waited too long for radio messages it was promised
+          └── MissionOver   ``sleep_until`` after the mission ended (a normal way out)
 
 ``ConfigError`` is also a ``ValueError`` and ``ClockError`` a ``RuntimeError``, so code that catches
 the builtin categories keeps working. ``GateTimeout`` is also a ``TimeoutError``.
@@ -16,14 +21,23 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Iterable
+from typing import Any
+
+from pydantic_core import PydanticCustomError
 
 __all__ = [
+    "BusClosed",
+    "BusError",
     "ClockError",
     "ConfigError",
     "DecodeError",
     "DecodeErrorKind",
     "GateTimeout",
+    "HubUnreachable",
+    "MissionOver",
     "TransportError",
+    "WouldBlock",
+    "field_error",
 ]
 
 
@@ -32,6 +46,27 @@ class TransportError(Exception):
 
     Catch this at the top of a runner to report any transport failure in one place.
     """
+
+
+class BusError(TransportError):
+    """A Zenoh session could not be opened, or was used after it was closed.
+
+    Raised by :meth:`transport.bus.Bus.open` with the mode and endpoints in the message, e.g.
+    when an endpoint is malformed or a listener's port is taken.
+    """
+
+
+class BusClosed(BusError):
+    """A closed bus (or a closed subscription or publisher) was used."""
+
+
+class HubUnreachable(BusError):
+    """A client session found nothing to connect to at its endpoints (no hub listening there,
+    or one that refused it). The message names the endpoints."""
+
+
+class WouldBlock(TransportError):
+    """Raised by :meth:`transport.bus.Subscription.receive_nowait` when nothing is waiting."""
 
 
 class DecodeErrorKind(enum.StrEnum):
@@ -88,6 +123,13 @@ class ClockError(TransportError, RuntimeError):
     """
 
 
+class MissionOver(ClockError):
+    """Raised by ``sleep_until`` once the mission has ended (the coordinator said so).
+
+    Leaving an ``async with participant:`` block with it is a normal exit (it is suppressed).
+    """
+
+
 class GateTimeout(ClockError, TimeoutError):
     """A virtual-clock gate waited too long for radio messages it was told had been sent.
 
@@ -124,3 +166,15 @@ class GateTimeout(ClockError, TimeoutError):
         self.waited_s = waited_s
         self.t = t
         super().__init__(message)
+
+
+def field_error(reason: str, value: Any = None, sub: str = "") -> PydanticCustomError:
+    """A validation error with our own wording, the bad value and a sub-path of the field.
+
+    Validators raise it so that schema errors read ``arena.bounds[0]: xmin must be < xmax (got
+    [1.2, 0.0])``: ``sub`` (``"[0]"``) is appended to the location pydantic reports.
+    """
+    ctx: dict[str, Any] = {"reason": reason, "sub": sub}
+    if value is not None:
+        ctx["value"] = value
+    return PydanticCustomError("field", "{reason}", ctx)

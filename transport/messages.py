@@ -34,6 +34,7 @@ from pydantic import (
     model_validator,
 )
 
+from transport.geometry import Arena, Bounds
 from transport.keys import validate_run_id
 
 __all__ = [
@@ -89,11 +90,11 @@ Int = Annotated[int, BeforeValidator(_plain_int), Strict(), Field(le=_MAX_INT)]
 Count = Annotated[int, BeforeValidator(_plain_int), Strict(), Field(ge=0, le=_MAX_INT)]
 Point = Annotated[tuple[FiniteFloat, FiniteFloat], BeforeValidator(_pair)]
 RunId = Annotated[str, Strict(), AfterValidator(validate_run_id)]
-Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 
 def as_bounds(value: Any) -> Bounds:
-    """Validate ``[[xmin, xmax], [ymin, ymax]]`` and return it as a tuple of float pairs.
+    """Validate ``[[xmin, xmax], [ymin, ymax]]`` (see :class:`transport.geometry.Arena`) and
+    return it as a tuple of float pairs.
 
     Args:
         value: anything shaped (2, 2): nested lists, tuples or an array.
@@ -104,16 +105,16 @@ def as_bounds(value: Any) -> Bounds:
     Raises:
         ValueError: not (2, 2), not finite, or ``min >= max`` on an axis.
     """
+    if isinstance(value, Arena):
+        return value.bounds
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"bounds must be [[xmin, xmax], [ymin, ymax]] (got {value!r})") from exc
-    if arr.shape != (2, 2) or not np.isfinite(arr).all():
-        raise ValueError(f"bounds must be finite [[xmin, xmax], [ymin, ymax]] (got {value!r})")
-    if not (arr[0, 0] < arr[0, 1] and arr[1, 0] < arr[1, 1]):
-        raise ValueError(f"bounds must have min < max on each axis (got {arr.tolist()})")
-    (x0, x1), (y0, y1) = arr.tolist()
-    return ((x0, x1), (y0, y1))
+        return Arena(arr.tolist() if arr.shape == (2, 2) else value).bounds
+    except (TypeError, ValueError) as exc:  # pydantic's ValidationError is a ValueError
+        raise ValueError(
+            f"bounds must be finite [[xmin, xmax], [ymin, ymax]] with min < max on each axis "
+            f"(got {value!r})"
+        ) from exc
 
 
 # --- array field types --------------------------------------------------------------------------

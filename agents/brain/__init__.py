@@ -12,11 +12,10 @@ from agents.brain.bayes_swarm import BayesSwarmPolicy, arena_gp
 from agents.brain.downsample import downsample
 from agents.brain.first_decision import first_heading_deg, first_waypoint
 from agents.brain.gp import GaussianProcess, VarianceModel
-from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec, Policy
+from agents.brain.policy import Decision, DecisionState, MotionSpec, Policy
 
 __all__ = [
     "AcquisitionResult",
-    "ArenaSpec",
     "BayesSwarmPolicy",
     "Decision",
     "DecisionState",

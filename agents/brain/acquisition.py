@@ -20,7 +20,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from agents.brain.gp import GaussianProcess, VarianceModel
-from agents.brain.policy import ArenaSpec
+from transport.geometry import Arena
 
 __all__ = [
     "AcquisitionResult",
@@ -41,7 +41,7 @@ def source_term(points: np.ndarray, x_star: np.ndarray) -> np.ndarray:
 
 def expected_source(
     gp: GaussianProcess,
-    arena: ArenaSpec,
+    arena: Arena,
     *,
     grid_size: int = 50,
     n_starts: int = 3,
@@ -98,7 +98,7 @@ def expected_source(
     return best_x, best_v
 
 
-def ray_lengths(position: np.ndarray, directions: np.ndarray, arena: ArenaSpec) -> np.ndarray:
+def ray_lengths(position: np.ndarray, directions: np.ndarray, arena: Arena) -> np.ndarray:
     """Distance from ``position`` along each unit direction to the arena boundary."""
     p = arena.clip(np.asarray(position, dtype=np.float64))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -174,7 +174,7 @@ def maximize_acquisition(
     x_star: np.ndarray,
     position: np.ndarray,
     reach_m: float,
-    arena: ArenaSpec,
+    arena: Arena,
     *,
     alpha: float,
     min_step_m: float,

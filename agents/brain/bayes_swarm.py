@@ -11,14 +11,15 @@ from agents.brain.acquisition import expected_source, maximize_acquisition, pseu
 from agents.brain.downsample import downsample
 from agents.brain.first_decision import first_waypoint
 from agents.brain.gp import GaussianProcess
-from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec
+from agents.brain.policy import Decision, DecisionState, MotionSpec
+from transport.geometry import Arena
 from transport.rng import keyed_uniform
 
 __all__ = ["BayesSwarmPolicy", "arena_gp"]
 
 
 def arena_gp(
-    arena: ArenaSpec,
+    arena: Arena,
     motion: MotionSpec,
     *,
     min_points_for_mle: int = 30,
@@ -79,7 +80,7 @@ class BayesSwarmPolicy:
 
     def __init__(
         self,
-        arena: ArenaSpec,
+        arena: Arena,
         motion: MotionSpec,
         alpha: float = 0.4,
         n_max: int = 400,

@@ -22,7 +22,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from agents.brain.bayes_swarm import BayesSwarmPolicy
-from agents.brain.policy import ArenaSpec, DecisionState, MotionSpec
+from agents.brain.policy import DecisionState, MotionSpec
+from transport.geometry import Arena
 from transport.rng import keyed_rng
 
 __all__ = ["bench_decision", "case4_like_field"]
@@ -47,7 +48,7 @@ def case4_like_field(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _walk(rng: np.random.Generator, start: np.ndarray, n_legs: int, arena: ArenaSpec):
+def _walk(rng: np.random.Generator, start: np.ndarray, n_legs: int, arena: Arena):
     """Random 1 m legs sampled at 0.1 m (1 Hz at 0.1 m/s); returns (samples, last leg)."""
     pts, p = [], start.copy()
     leg = (p, p)
@@ -89,7 +90,7 @@ def bench_decision(
         norefit_p95_ms, refit_every, fit_ms_p50, acq_ms_p50, baseline_p50_ms, baseline_p95_ms,
         speedup`` (baseline p50 / p50).
     """
-    arena = ArenaSpec(((-24.0, 24.0), (-24.0, 24.0)))
+    arena = Arena(((-24.0, 24.0), (-24.0, 24.0)))
     motion = MotionSpec(speed_mps=0.1, sample_rate_hz=1.0, spread_deg=360.0)
     n_walkers = peers + 1
     # start with enough history that every decision down-samples to n

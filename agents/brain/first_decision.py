@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from agents.brain.policy import ArenaSpec
+from transport.geometry import Arena
 
 __all__ = ["first_heading_deg", "first_waypoint"]
 
@@ -36,7 +36,7 @@ def first_waypoint(
     spread_deg: float,
     speed_mps: float,
     horizon_s: float,
-    arena: ArenaSpec,
+    arena: Arena,
 ) -> np.ndarray:
     """Alg. 1: x¹ = x⁰ + d(cos θ, sin θ) with d = V·T, projected into the arena.
 

@@ -12,33 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["ArenaSpec", "Decision", "DecisionState", "MotionSpec", "Policy"]
-
-
-@dataclass(frozen=True)
-class ArenaSpec:
-    """Rectangular arena ``[[xmin, xmax], [ymin, ymax]]`` in metres."""
-
-    bounds: tuple[tuple[float, float], tuple[float, float]]
-
-    @property
-    def lower(self) -> np.ndarray:
-        return np.array([self.bounds[0][0], self.bounds[1][0]], dtype=float)
-
-    @property
-    def upper(self) -> np.ndarray:
-        return np.array([self.bounds[0][1], self.bounds[1][1]], dtype=float)
-
-    @property
-    def size(self) -> np.ndarray:
-        return self.upper - self.lower
-
-    def contains(self, points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
-        p = np.atleast_2d(points)
-        return np.all((p >= self.lower - tol) & (p <= self.upper + tol), axis=1)
-
-    def clip(self, points: np.ndarray) -> np.ndarray:
-        return np.clip(points, self.lower, self.upper)
+__all__ = ["Decision", "DecisionState", "MotionSpec", "Policy"]
 
 
 @dataclass(frozen=True)

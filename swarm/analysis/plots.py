@@ -8,8 +8,8 @@ red solid where travelled but not yet shared, red dashed where planned but not y
 Everything draws on a :class:`matplotlib.figure.Figure` with the Agg canvas, so importing or calling
 this module never touches pyplot or the global backend.
 
-Legs are the referee's ``(t0, t1, a, b)`` tuples (:attr:`scenarios.simulator.Simulator.tracks`):
-the robot moves in a straight line from ``a`` at ``t0`` to ``b`` at ``t1``.
+Legs are the referee's :class:`transport.geometry.Segment` values (or plain ``(t0, t1, a, b)``
+tuples): the robot moves in a straight line from ``a`` at ``t0`` to ``b`` at ``t1``.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle
 
 from scenarios.fields import FieldGrid
+from transport.geometry import Track
 
 __all__ = ["animate_mission", "build_snapshot", "plot_snapshot", "position_at", "split_path"]
 
@@ -41,45 +42,17 @@ SNAPSHOT_PX = (1600, 700)
 SNAPSHOT_DPI = 110
 
 
-def _leg(leg: LegT) -> tuple[float, float, np.ndarray, np.ndarray]:
-    t0, t1, a, b = leg
-    return float(t0), float(t1), np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-
-
-def _along(t0: float, t1: float, a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
-    if t1 <= t0:
-        return b.copy()
-    u = min(max((t - t0) / (t1 - t0), 0.0), 1.0)
-    return a + u * (b - a)
+def _track(legs_of_robot: Sequence[LegT]) -> Track:
+    return legs_of_robot if isinstance(legs_of_robot, Track) else Track(legs_of_robot)
 
 
 def position_at(legs_of_robot: Sequence[LegT], t: float) -> np.ndarray:
-    """Where a robot is at time ``t``, moving in a straight line along each leg.
-
-    Before the first leg the robot is at that leg's start; between legs and after the last one it
-    holds the last point reached.
-
-    Args:
-        legs_of_robot: the robot's ``(t0, t1, a, b)`` legs in time order.
-        t: the time, s.
-
-    Returns:
-        The position, shape (2,).
+    """Where a robot is at time ``t`` (:meth:`transport.geometry.Track.position_at`).
 
     Raises:
         ValueError: ``legs_of_robot`` is empty.
     """
-    if not legs_of_robot:
-        raise ValueError("position_at needs at least one leg (got none)")
-    legs = [_leg(leg) for leg in legs_of_robot]
-    if t <= legs[0][0]:
-        return legs[0][2].copy()
-    pos = legs[0][2]
-    for t0, t1, a, b in legs:
-        if t < t0:
-            break
-        pos = _along(t0, t1, a, b, t)
-    return np.array(pos, dtype=float)
+    return _track(legs_of_robot).position_at(t)
 
 
 def split_path(
@@ -105,7 +78,8 @@ def split_path(
     shared: list[np.ndarray] = []
     unshared: list[np.ndarray] = []
     planned: list[np.ndarray] = []
-    for t0, t1, a, b in (_leg(leg) for leg in legs_of_robot):
+    for seg in _track(legs_of_robot):
+        t0, t1, a, b = seg
         if t0 > t:
             break  # not started yet
         if t1 <= t:
@@ -113,7 +87,7 @@ def split_path(
             target += [a, b] if not target else [b]
             continue
         # The current leg: travelled up to t, planned from there.
-        here = _along(t0, t1, a, b, t)
+        here = seg.position_at(t)
         if t > t0:
             unshared += [a, here] if not unshared else [here]
         planned = [here, b]
@@ -295,8 +269,9 @@ def plot_snapshot(
 
 def _trail(legs_of_robot: Sequence[LegT], t: float) -> np.ndarray:
     """The path travelled up to ``t``: leg starts reached, then the position at ``t``."""
-    pts = [_leg(leg)[2] for leg in legs_of_robot if float(leg[0]) < t]
-    pts.append(position_at(legs_of_robot, t))
+    track = _track(legs_of_robot)
+    pts = [seg.start for seg in track if seg.t0 < t]
+    pts.append(track.position_at(t))
     return np.array(pts)
 
 

@@ -1,25 +1,28 @@
 """One mission: its spec (``spec``), where its robots run (``placement``), the runner
 (``runner``), the result record (``result``) and the files it writes (``outputs``)."""
 
-from swarm.mission.placement import External, InProcess, Placement, SpawnedWorkers, placement_for
-from swarm.mission.result import VARYING_FIELDS, WALL_TIME_FIELDS, MissionResult, assemble_result
-from swarm.mission.runner import MissionOutcome, run_mission, run_mission_sync
-from swarm.mission.spec import MissionSpec, build_mission_spec, robot_config
+from __future__ import annotations
 
-__all__ = [
-    "VARYING_FIELDS",
-    "WALL_TIME_FIELDS",
-    "External",
-    "InProcess",
-    "MissionOutcome",
-    "MissionResult",
-    "MissionSpec",
-    "Placement",
-    "SpawnedWorkers",
-    "assemble_result",
-    "build_mission_spec",
-    "placement_for",
-    "robot_config",
-    "run_mission",
-    "run_mission_sync",
-]
+from transport.lazy import lazy_exports as _lazy_exports
+
+_EXPORTS: dict[str, str] = {
+    "VARYING_FIELDS": "swarm.mission.result",
+    "WALL_TIME_FIELDS": "swarm.mission.result",
+    "External": "swarm.mission.placement",
+    "InProcess": "swarm.mission.placement",
+    "MissionOutcome": "swarm.mission.runner",
+    "MissionResult": "swarm.mission.result",
+    "MissionSpec": "swarm.mission.spec",
+    "Placement": "swarm.mission.placement",
+    "SpawnedWorkers": "swarm.mission.placement",
+    "assemble_result": "swarm.mission.result",
+    "build_mission_spec": "swarm.mission.spec",
+    "placement_for": "swarm.mission.placement",
+    "robot_config": "swarm.mission.spec",
+    "run_mission": "swarm.mission.runner",
+    "run_mission_sync": "swarm.mission.runner",
+    "write_outputs": "swarm.mission.outputs",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = _lazy_exports(__name__, _EXPORTS, globals())

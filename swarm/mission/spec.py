@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from agents.brain.policy import ArenaSpec, MotionSpec
+from agents.brain.policy import MotionSpec
 from agents.robot import RobotConfig
 from scenarios.schema import Scenario
 from swarm.errors import MissionSpecError
@@ -157,7 +157,7 @@ def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:
         robot=robot,
         n_robots=s.robots.count,
         start=tuple(s.robots.start),
-        arena=ArenaSpec(tuple(tuple(b) for b in s.arena.bounds)),
+        arena=s.arena,
         motion=MotionSpec(
             speed_mps=s.robots.speed,
             sample_rate_hz=s.robots.sample_rate,

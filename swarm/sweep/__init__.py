@@ -1,25 +1,27 @@
 """Sweeps: grids of missions (``grid``: pure expansion), their execution (``execute``), the
 append-only results table (``table``) and the paper's predefined studies (``studies``)."""
 
-from swarm.sweep.execute import SweepSummary, run_one, run_sweep
-from swarm.sweep.grid import RunSpec, Sweep, SweepGrid, expand, load_sweep_file, run_key
-from swarm.sweep.studies import STUDIES, study
-from swarm.sweep.table import RESULTS_CSV, SWEEP_JSON, load_results, read_meta
+from __future__ import annotations
 
-__all__ = [
-    "RESULTS_CSV",
-    "STUDIES",
-    "SWEEP_JSON",
-    "RunSpec",
-    "Sweep",
-    "SweepGrid",
-    "SweepSummary",
-    "expand",
-    "load_results",
-    "load_sweep_file",
-    "read_meta",
-    "run_key",
-    "run_one",
-    "run_sweep",
-    "study",
-]
+from transport.lazy import lazy_exports as _lazy_exports
+
+_EXPORTS: dict[str, str] = {
+    "RESULTS_CSV": "swarm.sweep.table",
+    "STUDIES": "swarm.sweep.studies",
+    "SWEEP_JSON": "swarm.sweep.table",
+    "RunSpec": "swarm.sweep.grid",
+    "Sweep": "swarm.sweep.grid",
+    "SweepGrid": "swarm.sweep.grid",
+    "SweepSummary": "swarm.sweep.execute",
+    "expand": "swarm.sweep.grid",
+    "load_results": "swarm.sweep.table",
+    "load_sweep_file": "swarm.sweep.grid",
+    "read_meta": "swarm.sweep.table",
+    "run_key": "swarm.sweep.grid",
+    "run_one": "swarm.sweep.execute",
+    "run_sweep": "swarm.sweep.execute",
+    "study": "swarm.sweep.studies",
+}
+
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = _lazy_exports(__name__, _EXPORTS, globals())

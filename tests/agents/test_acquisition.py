@@ -19,9 +19,9 @@ from agents.brain.acquisition import (
     source_term,
 )
 from agents.brain.gp import GaussianProcess
-from agents.brain.policy import ArenaSpec
+from transport.geometry import Arena
 
-ARENA = ArenaSpec(((0.0, 2.4), (0.0, 2.4)))
+ARENA = Arena(((0.0, 2.4), (0.0, 2.4)))
 
 
 def _field(X):

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy import stats
 
 import agents.brain.baselines as baselines
-from agents.brain import ArenaSpec, DecisionState, MotionSpec, Policy
+from agents.brain import DecisionState, MotionSpec, Policy
 from agents.brain.baselines import (
     ExhaustivePolicy,
     LevyWalkPolicy,
@@ -24,12 +24,13 @@ from agents.brain.baselines import (
     truncated_pareto_cdf,
 )
 from agents.policies import PolicyError, make_policy, policy_names
+from transport.geometry import Arena
 
 BASELINES = ["random-walk", "levy-walk", "exhaustive", "pso"]
 RANDOM = ["random-walk", "levy-walk", "pso"]
 MOTION = MotionSpec()  # V = 0.1 m/s, ε = 5 cm
-CASE2 = ArenaSpec(((0.0, 2.4), (0.0, 2.4)))
-HUGE = ArenaSpec(((-1e6, 1e6), (-1e6, 1e6)))  # no wall is ever reached in the statistics tests
+CASE2 = Arena(((0.0, 2.4), (0.0, 2.4)))
+HUGE = Arena(((-1e6, 1e6), (-1e6, 1e6)))  # no wall is ever reached in the statistics tests
 
 
 def _state(position, k, *, robot=0, n_robots=1, X=None, y=None, own=None, horizon=10.0):
@@ -111,7 +112,7 @@ def test_bad_values_name_the_parameter(cls, params, match):
 
 
 def test_reflect_step_mirrors_off_walls():
-    arena = ArenaSpec(((0.0, 2.0), (0.0, 2.0)))
+    arena = Arena(((0.0, 2.0), (0.0, 2.0)))
     end, flip = reflect_step(arena, np.array([1.0, 1.0]), np.array([1.5, -0.25]))
     np.testing.assert_allclose(end, [1.5, 0.75])  # 2.5 -> 1.5 off the wall x = 2
     np.testing.assert_array_equal(flip, [-1.0, 1.0])
@@ -131,7 +132,7 @@ def test_reflect_step_mirrors_off_walls():
     data=st.data(),
 )
 def test_waypoints_stay_in_arena_and_in_reach(name, x0, y0, w, h, n_robots, data):
-    arena = ArenaSpec(((x0, x0 + w), (y0, y0 + h)))
+    arena = Arena(((x0, x0 + w), (y0, y0 + h)))
     robot = data.draw(st.integers(0, n_robots - 1))
     seed = data.draw(st.integers(0, 2**31))
     params = {"lane_spacing_m": max(w, h) / 50} if name == "exhaustive" else {}
@@ -212,7 +213,7 @@ def test_random_walk_turns_are_wrapped_normal(turn_std_deg):
 
 
 def test_random_walk_reflects_and_keeps_heading_at_walls():
-    arena = ArenaSpec(((0.0, 1.0), (0.0, 1.0)))
+    arena = Arena(((0.0, 1.0), (0.0, 1.0)))
     p = RandomWalkPolicy(arena, MOTION, seed=2, turn_std_deg=0.0, min_frac=1.0)
     wps = _drive(p, [0.5, 0.5], 200)
     assert arena.contains(wps).all()
@@ -271,7 +272,7 @@ def _overlap(a, b):
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5])
 def test_partition_equal_disjoint_parts(n):
-    arena = ArenaSpec(((-24.0, 24.0), (-10.0, 14.0)))
+    arena = Arena(((-24.0, 24.0), (-10.0, 14.0)))
     parts = partition(arena, n)
     assert len(parts) == n
     total = _area(arena.bounds)
@@ -311,23 +312,23 @@ def _dist_to_polyline(P, V):
     ],
 )
 def test_lanes_cover_the_arena(bounds, n_robots, spacing):
-    arena = ArenaSpec(bounds)
+    arena = Arena(bounds)
     g = np.stack(np.meshgrid(*[np.linspace(lo, hi, 97) for lo, hi in bounds]), -1).reshape(-1, 2)
     d = np.full(len(g), np.inf)
     for part in partition(arena, n_robots):
         lanes = boustrophedon(part, spacing)
-        assert ArenaSpec(part).contains(lanes).all()
+        assert Arena(part).contains(lanes).all()
         d = np.minimum(d, _dist_to_polyline(g, lanes))
     assert d.max() <= spacing / 2 + 1e-9
 
 
 def test_four_robots_sweep_four_quarters():
-    arena = ArenaSpec(((-24.0, 24.0), (-24.0, 24.0)))
+    arena = Arena(((-24.0, 24.0), (-24.0, 24.0)))
     mids = []
     for r in range(4):
         p = ExhaustivePolicy(arena, MOTION, robot=r, n_robots=4, lane_spacing_m=2.0)
         mids.append(np.sign(p.sweep.mean(axis=0)))
-        assert ArenaSpec(p.part).contains(p.sweep).all()
+        assert Arena(p.part).contains(p.sweep).all()
     assert sorted(map(tuple, mids)) == [(-1, -1), (-1, 1), (1, -1), (1, 1)]
 
 
@@ -342,7 +343,7 @@ def _expected_cursor_trace(path, reach):
 
 
 def test_exhaustive_drives_its_polyline_in_order_then_back():
-    arena = ArenaSpec(((0.0, 2.4), (0.0, 2.4)))
+    arena = Arena(((0.0, 2.4), (0.0, 2.4)))
     robot, n_robots, spacing = 1, 5, 0.1
     part = partition(arena, n_robots)[robot]
     lanes = boustrophedon(part, spacing)
@@ -425,7 +426,7 @@ def test_pso_bests_from_new_rows_equal_a_full_scan():
 
 
 def test_pso_converges_to_the_maximum_of_a_unimodal_field():
-    arena = ArenaSpec(((0.0, 10.0), (0.0, 10.0)))
+    arena = Arena(((0.0, 10.0), (0.0, 10.0)))
     source = np.array([7.0, 3.0])
 
     def field(P):  # one Gaussian peak, written here: agents never see scenarios

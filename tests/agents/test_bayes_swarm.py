@@ -10,12 +10,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import agents.brain as brain
-from agents.brain import ArenaSpec, BayesSwarmPolicy, DecisionState, MotionSpec, Policy
+from agents.brain import BayesSwarmPolicy, DecisionState, MotionSpec, Policy
 from agents.brain.bench import bench_decision
 from agents.brain.first_decision import first_heading_deg
+from transport.geometry import Arena
 
-CASE2 = ArenaSpec(((0.0, 2.4), (0.0, 2.4)))
-CASE4 = ArenaSpec(((-24.0, 24.0), (-24.0, 24.0)))
+CASE2 = Arena(((0.0, 2.4), (0.0, 2.4)))
+CASE4 = Arena(((-24.0, 24.0), (-24.0, 24.0)))
 
 
 def _field(X):

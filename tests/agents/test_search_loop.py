@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from agents.brain import ArenaSpec, BayesSwarmPolicy, DecisionState, MotionSpec
+from agents.brain import BayesSwarmPolicy, DecisionState, MotionSpec
+from transport.geometry import Arena
 
 CASE2 = {
     "bounds": ((0.0, 2.4), (0.0, 2.4)),
@@ -84,7 +85,7 @@ def first_hit(a: np.ndarray, b: np.ndarray, t0: float, speed: float, src, eps: f
 
 
 def run_search(case: dict, n_robots: int = 5, seed: int = 0, alpha: float | None = None):
-    arena = ArenaSpec(case["bounds"])
+    arena = Arena(case["bounds"])
     motion = MotionSpec(speed_mps=0.1, sample_rate_hz=1.0, spread_deg=case["spread_deg"])
     src = true_source(case)
     alpha = case["alpha"] if alpha is None else alpha

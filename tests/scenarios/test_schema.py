@@ -47,9 +47,8 @@ def test_defaults_are_the_papers_settings() -> None:
     assert s.field.noise_std == 0.0 and s.faults == {} and s.seed == 0 and s.description == ""
     # TOML integers are accepted for floats and stored as floats.
     assert s.arena.bounds == ((0.0, 10.0), (0.0, 5.0)) and isinstance(s.mission.t_max, float)
-    assert (
-        s.arena.size == (10.0, 5.0) and s.arena.lower == (0.0, 0.0) and s.arena.upper == (10.0, 5.0)
-    )
+    assert s.arena.size.tolist() == [10.0, 5.0] and s.arena.lower.tolist() == [0.0, 0.0]
+    assert s.arena.upper.tolist() == [10.0, 5.0]
 
 
 def test_models_are_frozen() -> None:

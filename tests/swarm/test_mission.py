@@ -240,7 +240,7 @@ def test_figures_draw_a_crashed_robot_only_as_far_as_it_went():
     assert len(sim.tracks[1].legs) >= len(legs)
     path = sum(float(np.linalg.norm(b - a)) for _t0, _t1, a, b in legs)
     assert path == pytest.approx(assemble_result(out).distance_per_robot_m[1], abs=1e-9)
-    assert sim.legs_travelled(0) == sim.tracks[0].legs  # the living: every leg, untouched
+    assert sim.legs_travelled(0) == sim.tracks[0].legs.legs  # the living: every leg, untouched
 
 
 def test_snapshots_skip_a_crashed_robot():

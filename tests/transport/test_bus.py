@@ -42,10 +42,26 @@ async def test_hub_reports_its_real_port(hub):
 
 
 async def test_client_without_hub_fails_loudly():
-    from transport.errors import TransportError
+    from transport.errors import HubUnreachable
 
-    with pytest.raises(TransportError, match="cannot open a Zenoh session in mode 'client'"):
+    with pytest.raises(HubUnreachable, match=r"no hub answers at tcp/127\.0\.0\.1:9"):
         await Bus.open(BusConfig.client(["tcp/127.0.0.1:9"]))
+
+
+@pytest.mark.parametrize(
+    ("endpoint", "match"),
+    [
+        ("127.0.0.1:7447", "has no protocol; write it as 'tcp/127.0.0.1:7447'"),
+        ("tcpp/127.0.0.1:7447", "unknown protocol 'tcpp'"),
+        ("tcp/", "has no address"),
+        ("tls/127.0.0.1:7447", "TLS endpoints need certificates"),
+    ],
+)
+def test_bad_endpoints_are_refused_before_zenoh_sees_them(endpoint, match):
+    from transport.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        BusConfig.client([endpoint])
 
 
 # -- one process ----------------------------------------------------------------------------

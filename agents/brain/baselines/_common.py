@@ -6,12 +6,13 @@ import math
 
 import numpy as np
 
-from agents.brain.policy import ArenaSpec, MotionSpec
+from agents.brain.policy import MotionSpec
+from transport.geometry import Arena
 
 __all__ = ["check_arena_motion", "reflect_step", "unit"]
 
 
-def check_arena_motion(arena: ArenaSpec, motion: MotionSpec) -> None:
+def check_arena_motion(arena: Arena, motion: MotionSpec) -> None:
     """Reject an arena with no area or a robot that cannot move.
 
     Raises:
@@ -29,7 +30,7 @@ def unit(theta: float) -> np.ndarray:
 
 
 def reflect_step(
-    arena: ArenaSpec, start: np.ndarray, step: np.ndarray
+    arena: Arena, start: np.ndarray, step: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Mirror the segment ``start -> start + step`` off the arena walls.
 

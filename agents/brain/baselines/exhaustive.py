@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from agents.brain.baselines._common import check_arena_motion
-from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec
+from agents.brain.policy import Decision, DecisionState, MotionSpec
+from transport.geometry import Arena
 
 __all__ = ["ExhaustivePolicy", "boustrophedon", "partition"]
 
@@ -17,7 +18,7 @@ MAX_LANES = 100_000
 Bounds = tuple[tuple[float, float], tuple[float, float]]
 
 
-def partition(arena: ArenaSpec, n_robots: int) -> list[Bounds]:
+def partition(arena: Arena, n_robots: int) -> list[Bounds]:
     """Split the arena into ``n_robots`` disjoint rectangles of equal area.
 
     Four robots get the four quarters (the paper's case 4: bottom-left, bottom-right, top-left,
@@ -104,7 +105,7 @@ class ExhaustivePolicy:
 
     def __init__(
         self,
-        arena: ArenaSpec,
+        arena: Arena,
         motion: MotionSpec,
         *,
         seed: int = 0,

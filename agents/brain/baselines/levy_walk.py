@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from agents.brain.baselines._common import check_arena_motion, reflect_step, unit
-from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec
+from agents.brain.policy import Decision, DecisionState, MotionSpec
+from transport.geometry import Arena
 from transport.rng import keyed_rng
 
 __all__ = ["LevyWalkPolicy", "truncated_pareto_cdf", "truncated_pareto_ppf"]
@@ -51,7 +52,7 @@ class LevyWalkPolicy:
 
     def __init__(
         self,
-        arena: ArenaSpec,
+        arena: Arena,
         motion: MotionSpec,
         *,
         seed: int = 0,

@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 from agents.brain.baselines._common import check_arena_motion, reflect_step, unit
-from agents.brain.policy import ArenaSpec, Decision, DecisionState, MotionSpec
+from agents.brain.policy import Decision, DecisionState, MotionSpec
+from transport.geometry import Arena
 from transport.rng import keyed_rng
 
 __all__ = ["RandomWalkPolicy"]
@@ -36,7 +37,7 @@ class RandomWalkPolicy:
 
     def __init__(
         self,
-        arena: ArenaSpec,
+        arena: Arena,
         motion: MotionSpec,
         *,
         seed: int = 0,
