@@ -27,7 +27,6 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import msgpack
 import numpy as np
 
 from agents.blas import pin_one_blas_thread
@@ -44,6 +43,7 @@ from transport.errors import DecodeError
 from transport.faults import FaultConfig, FaultInjector
 from transport.geometry import Arena, Segment, Track, leg_samples
 from transport.messages import (
+    MAX_EVENTS,  # message-log rows a robot keeps (messages.csv)
     FieldQuery,
     FieldReading,
     KnowledgeQuery,
@@ -51,6 +51,8 @@ from transport.messages import (
     Leg,
     MissionEnd,
     Plan,
+    RobotReport,
+    event_row,
 )
 
 __all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "RobotStats"]
@@ -62,7 +64,6 @@ LEG = "sim/leg"
 END = "sim/end"
 ROBOT_STREAMS = (RADIO, END)
 MIN_LEG_M = 1e-6  # a shorter leg is a stay: the robot holds position for one sample period
-MAX_REPORT_EVENTS = 200_000  # message-log rows a robot keeps for the --out message log
 
 
 @dataclass(frozen=True)
@@ -127,7 +128,7 @@ class RobotStats:
     aoi_sum_s: float = 0.0
     aoi_max_s: float = 0.0
     decision_ms: list[float] = field(default_factory=list)
-    events: list[tuple] = field(default_factory=list)
+    events: list[tuple[float, ...]] = field(default_factory=list)  # rows of RobotReport.events
     crashed: bool = False
     field_errors: int = 0
     gain_sum: float = 0.0  # knowledge-gain term g of the chosen waypoints (decisions after Alg. 1)
@@ -218,37 +219,38 @@ class Robot:
         return self.codec.encode(reply)
 
     async def _on_report(self, _key: str, _payload: bytes) -> bytes:
+        return self.codec.encode(self.report())
+
+    def report(self) -> RobotReport:
+        """This robot's counters and message log (served on ``robot/<id>/report``)."""
         s = self.stats
-        report = {
-            "robot": self.cfg.robot,
-            "decisions": s.decisions,
-            "distance_m": s.distance_m,
-            "radio_sent": s.radio_sent,
-            "radio_bytes_sent": s.radio_bytes_sent,
-            "observations_sent": s.observations_sent,
-            "received": s.received,
-            "delivered": s.delivered,
-            "dropped": dict(s.dropped),
-            "malformed": s.malformed,
-            "aoi_sum_s": s.aoi_sum_s,
-            "aoi_max_s": s.aoi_max_s,
-            "decision_ms": list(s.decision_ms),
-            "events": [list(e) for e in s.events],
-            "crashed": s.crashed,
-            "field_errors": s.field_errors,
-            "knowledge_gain_mean": s.gain_sum / s.gain_count if s.gain_count else None,
-            "n_obs": len(self._obs),
-            "n_own_obs": self._obs.n_own(),
-            "position": [float(v) for v in self.position],
-            "peer_plans": {
-                str(k): [list(map(float, v.start)), list(map(float, v.end))]
-                for k, v in sorted(self._peers.items())
-            },
-            "legs": [
-                [t0, t1, list(map(float, a)), list(map(float, b))] for t0, t1, a, b in self.track
-            ],
-        }
-        return msgpack.packb(report)
+        plans = [(k, *v.start.tolist(), *v.end.tolist()) for k, v in sorted(self._peers.items())]
+        return RobotReport(
+            run=self.cfg.run,
+            sender=self.cfg.robot,
+            seq=0,
+            t=self.p.now(),
+            decisions=s.decisions,
+            distance_m=s.distance_m,
+            radio_sent=s.radio_sent,
+            radio_bytes_sent=s.radio_bytes_sent,
+            observations_sent=s.observations_sent,
+            received=s.received,
+            delivered=s.delivered,
+            dropped=dict(s.dropped),
+            malformed=s.malformed,
+            aoi_sum_s=s.aoi_sum_s,
+            aoi_max_s=s.aoi_max_s,
+            decision_ms=s.decision_ms,
+            events=s.events,
+            crashed=s.crashed,
+            field_errors=s.field_errors,
+            knowledge_gain_mean=s.gain_sum / s.gain_count if s.gain_count else None,
+            n_obs=len(self._obs),
+            n_own_obs=self._obs.n_own(),
+            position=tuple(self.position),
+            peer_plans=plans,
+        )
 
     # -- data ---------------------------------------------------------------------------------
 
@@ -425,17 +427,17 @@ class Robot:
                 continue
             here = self.position_at(plan.t)
             v = self.faults.judge(env.sender, plan.seq, plan.t, np.asarray(plan.position), here)
-            if len(s.events) < MAX_REPORT_EVENTS:
+            if len(s.events) < MAX_EVENTS:
                 s.events.append(
-                    (
+                    event_row(
                         plan.t,
                         env.sender,
                         cfg.robot,
                         plan.seq,
                         len(env.payload),
                         v.delivered,
-                        v.cause or "",
-                        v.deliver_t if v.delivered else None,
+                        v.cause,
+                        v.deliver_t,
                     )
                 )
             if not v.delivered:

@@ -22,7 +22,6 @@ import logging
 import math
 from dataclasses import dataclass, field
 
-import msgpack
 import numpy as np
 
 from scenarios.fields import GaussianMixtureField
@@ -40,6 +39,7 @@ from transport.messages import (
     KnowledgeReply,
     Leg,
     MissionEnd,
+    RobotReport,
 )
 from transport.rng import keyed_rng
 
@@ -50,7 +50,6 @@ log = logging.getLogger(__name__)
 LEG_STREAM = "sim/leg"
 END_STREAM = "sim/end"
 SIM_STREAMS = (LEG_STREAM,)
-MAX_REPORT_BYTES = 64 << 20
 
 
 def first_hit_time(
@@ -298,17 +297,15 @@ class Simulator:
                     return k
         return None
 
-    async def query_report(self, robot: int, timeout_s: float = 10.0) -> dict | None:
-        """The robot's end-of-mission counters, or None if it does not answer."""
+    async def query_report(self, robot: int, timeout_s: float = 10.0) -> RobotReport | None:
+        """The robot's end-of-mission report, or None if it does not answer (or answers junk,
+        or another robot's report)."""
         replies = await self.bus.query(keys.report(self.run_id, robot), b"", timeout_s=timeout_s)
         for r in replies:
-            if r.ok and len(r.payload) <= MAX_REPORT_BYTES:
-                try:
-                    data = msgpack.unpackb(r.payload, strict_map_key=False)
-                except (ValueError, msgpack.ExtraData, msgpack.FormatError, msgpack.StackError):
-                    continue
-                if isinstance(data, dict):
-                    return data
+            if r.ok:
+                rep = self.codec.decode(r.payload, RobotReport)
+                if not isinstance(rep, DecodeError) and rep.sender == robot:
+                    return rep
         return None
 
     def mapping_rmse(self, reply: KnowledgeReply) -> float:

@@ -46,6 +46,7 @@ from transport.messages import (
     Message,
     MissionEnd,
     Plan,
+    RobotReport,
     as_bounds,
 )
 from transport.rng import keyed_rng
@@ -73,6 +74,7 @@ TAGS: dict[type[Message], int] = {
     MissionEnd: 5,
     KnowledgeQuery: 6,
     KnowledgeReply: 7,
+    RobotReport: 8,
 }
 PLAN_COMPACT = 17  # tag of a Plan whose observations use the compact codec
 _BY_TAG: dict[int, type[Message]] = {tag: cls for cls, tag in TAGS.items()} | {PLAN_COMPACT: Plan}
@@ -87,6 +89,7 @@ MAX_BYTES: dict[type[Message], int] = {
     MissionEnd: 1 << 10,
     KnowledgeQuery: 1 << 10,
     KnowledgeReply: 3 << 20,  # two 256 x 256 float64 grids are 1 MiB; above the default on purpose
+    RobotReport: 24 << 20,  # MAX_EVENTS x 8 float64 = 12.8 MB, plus one float per decision
 }
 _ABS_MAX = max(MAX_BYTES.values())
 
@@ -279,8 +282,8 @@ def _decode(data: Any, cls: type[M] | None) -> M | DecodeError:
             max_str_len=256,
             max_bin_len=limit,
             max_ext_len=limit,
-            max_array_len=16,
-            max_map_len=0,
+            max_array_len=32,
+            max_map_len=16,
         )
     except (ValueError, TypeError, msgpack.UnpackException) as exc:  # ExtraData, StackError...
         return DecodeError(DecodeErrorKind.MSGPACK, f"{found.__name__} body: {exc}")

@@ -17,11 +17,12 @@ messages are built on the hot path of every decision.
 | ``FieldReading`` | ``sim/field`` (reply)         | the sensed values                             |
 | ``MissionEnd``   | ``sim/end/sim``               | why and when the mission ended                |
 | ``KnowledgeQuery`` / ``KnowledgeReply`` | ``robot/<r>/knowledge`` | the robot's GP on a grid |
+| ``RobotReport``  | ``robot/<r>/report`` (reply)  | counters and message log, end of mission      |
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Self
+from typing import Annotated, Any, Literal, NamedTuple, Self
 
 import numpy as np
 from pydantic import (
@@ -31,14 +32,18 @@ from pydantic import (
     ConfigDict,
     Field,
     Strict,
+    field_validator,
     model_validator,
 )
 
+from transport.faults import CAUSES
 from transport.geometry import Arena, Bounds
 from transport.keys import validate_run_id
 
 __all__ = [
+    "EVENT_COLUMNS",
     "MAX_BATCH",
+    "MAX_EVENTS",
     "MAX_GRID",
     "MAX_POINTS",
     "MESSAGE_TYPES",
@@ -49,9 +54,12 @@ __all__ = [
     "KnowledgeReply",
     "Leg",
     "Message",
+    "MessageEvent",
     "MissionEnd",
     "Plan",
+    "RobotReport",
     "as_bounds",
+    "event_row",
 ]
 
 MAX_BATCH = 4096
@@ -382,6 +390,163 @@ class KnowledgeReply(Message):
         return self
 
 
+MAX_EVENTS = 200_000
+"""Most message-log rows one :class:`RobotReport` carries (the robot keeps the first ones)."""
+MAX_DECISIONS = 1_000_000
+EVENT_COLUMNS = (
+    "t_send_s",
+    "sender",
+    "receiver",
+    "seq",
+    "bytes",
+    "delivered",
+    "cause",
+    "t_deliver_s",
+)
+"""Columns of :attr:`RobotReport.events`; ``cause`` is 0 when delivered, else 1 + the index of
+the drop cause in :data:`transport.faults.CAUSES`; ``t_deliver_s`` is -1 when dropped."""
+
+
+class MessageEvent(NamedTuple):
+    """One radio message as judged by its receiver (a row of ``messages.csv``)."""
+
+    t_send_s: float
+    sender: int
+    receiver: int
+    seq: int
+    bytes: int
+    delivered: bool
+    cause: str
+    t_deliver_s: float | None
+
+
+def _events(value: Any) -> np.ndarray:
+    if isinstance(value, list | tuple) and len(value) > MAX_EVENTS:
+        raise ValueError(f"must hold at most {MAX_EVENTS} rows (got {len(value)})")
+    arr = _float_array(value)
+    if arr.size == 0:
+        arr = np.empty((0, len(EVENT_COLUMNS)))
+        arr.setflags(write=False)
+    if arr.ndim != 2 or arr.shape[1] != len(EVENT_COLUMNS):
+        raise ValueError(f"must have shape (n, {len(EVENT_COLUMNS)}) (got {arr.shape})")
+    if arr.shape[0] > MAX_EVENTS:
+        raise ValueError(f"must hold at most {MAX_EVENTS} rows (got {arr.shape[0]})")
+    _finite(arr)
+    cause = arr[:, 6]
+    if ((cause < 0) | (cause > len(CAUSES)) | (cause != np.round(cause))).any():
+        raise ValueError(f"cause codes must be integers in 0..{len(CAUSES)}")
+    return arr
+
+
+def _peer_plans(value: Any) -> np.ndarray:
+    arr = _float_array(value)
+    if arr.size == 0:
+        arr = np.empty((0, 5))
+        arr.setflags(write=False)
+    if arr.ndim != 2 or arr.shape[1] != 5 or arr.shape[0] > MAX_BATCH:
+        raise ValueError(f"must have shape (m, 5) with m <= {MAX_BATCH} (got {arr.shape})")
+    return _finite(arr)
+
+
+Events = Annotated[np.ndarray, BeforeValidator(_events)]
+PeerPlans = Annotated[np.ndarray, BeforeValidator(_peer_plans)]
+Seconds = Annotated[float, Strict(), Field(allow_inf_nan=False, ge=0.0)]
+DecisionTimes = Annotated[np.ndarray, BeforeValidator(_vector(MAX_DECISIONS))]
+
+
+class RobotReport(Message):
+    """A robot's counters and message log at the end of a mission (``robot/<r>/report``).
+
+    The runner reads it after the mission's end; :func:`swarm.mission.assemble_result` sums the
+    counters into the result and ``messages.csv`` is the union of the ``events``.
+
+    Attributes:
+        decisions: decisions taken.
+        distance_m: distance driven (the referee measures its own from the legs).
+        radio_sent, radio_bytes_sent, observations_sent: what this robot broadcast.
+        received: radio messages handed to it by the clock (own ones included).
+        delivered: peers' messages that passed the fault model and were merged.
+        dropped: per drop cause (``transport.faults.CAUSES``), messages the fault model dropped.
+        malformed: messages that failed to decode (counted and dropped).
+        aoi_sum_s, aoi_max_s: age of information of the delivered messages, sum and maximum.
+        decision_ms: wall time of each decision, ms.
+        events: the message log, one row per judged message (columns ``EVENT_COLUMNS``).
+        crashed: the robot crashed on schedule.
+        field_errors: field queries the simulator did not answer.
+        knowledge_gain_mean: mean knowledge-gain term g of the chosen waypoints, or None.
+        n_obs, n_own_obs: observations known, and how many are its own.
+        position: where it is.
+        peer_plans: the peers' planned segments it holds, rows ``(peer, sx, sy, ex, ey)``.
+    """
+
+    decisions: Count
+    distance_m: Seconds
+    radio_sent: Count
+    radio_bytes_sent: Count
+    observations_sent: Count
+    received: Count
+    delivered: Count
+    dropped: dict[str, Count]
+    malformed: Count
+    aoi_sum_s: Seconds
+    aoi_max_s: Seconds
+    decision_ms: DecisionTimes
+    events: Events
+    crashed: bool
+    field_errors: Count
+    knowledge_gain_mean: FiniteFloat | None
+    n_obs: Count
+    n_own_obs: Count
+    position: Point
+    peer_plans: PeerPlans
+
+    @field_validator("dropped")
+    @classmethod
+    def _causes(cls, value: dict[str, int]) -> dict[str, int]:
+        unknown = sorted(set(value) - set(CAUSES))
+        if unknown:
+            raise ValueError(f"unknown drop cause(s) {unknown} (expected {', '.join(CAUSES)})")
+        return value
+
+    def message_events(self) -> list[MessageEvent]:
+        """The message log as typed rows."""
+        out = []
+        for t, snd, rcv, seq, size, ok, cause, t_del in self.events.tolist():
+            out.append(
+                MessageEvent(
+                    t,
+                    int(snd),
+                    int(rcv),
+                    int(seq),
+                    int(size),
+                    bool(ok),
+                    CAUSES[int(cause) - 1] if cause else "",
+                    t_del if ok else None,
+                )
+            )
+        return out
+
+    def peer_segments(self) -> dict[int, tuple[tuple[float, float], tuple[float, float]]]:
+        """The peers' planned segments by peer id."""
+        return {int(p): ((sx, sy), (ex, ey)) for p, sx, sy, ex, ey in self.peer_plans.tolist()}
+
+
+def event_row(
+    t_send: float,
+    sender: int,
+    receiver: int,
+    seq: int,
+    size: int,
+    delivered: bool,
+    cause: str | None,
+    t_deliver: float | None,
+) -> tuple[float, ...]:
+    """One row of :attr:`RobotReport.events` (see ``EVENT_COLUMNS``)."""
+    code = 0 if not cause else 1 + CAUSES.index(cause)
+    t_del = t_deliver if delivered and t_deliver is not None else -1.0
+    return (t_send, sender, receiver, seq, size, 1.0 if delivered else 0.0, code, t_del)
+
+
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     Plan,
     Leg,
@@ -390,4 +555,5 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     MissionEnd,
     KnowledgeQuery,
     KnowledgeReply,
+    RobotReport,
 )

@@ -9,20 +9,12 @@ from pathlib import Path
 
 from swarm.mission.result import MissionResult
 from swarm.mission.runner import MissionOutcome
+from transport.messages import EVENT_COLUMNS
 
 __all__ = ["snapshot_summary", "write_outputs"]
 
 LEG_COLUMNS = ["robot", "leg", "t_start_s", "t_end_s", "x0_m", "y0_m", "x1_m", "y1_m"]
-MESSAGE_COLUMNS = [
-    "t_send_s",
-    "sender",
-    "receiver",
-    "seq",
-    "bytes",
-    "delivered",
-    "cause",
-    "t_deliver_s",
-]
+MESSAGE_COLUMNS = list(EVENT_COLUMNS)
 
 
 def write_outputs(
@@ -48,8 +40,8 @@ def write_outputs(
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(MESSAGE_COLUMNS)
-        rows = [row for rep in out.reports.values() for row in rep.get("events", [])]
-        rows.sort(key=lambda r: (r[0], r[1], r[3], r[2]))
+        rows = [row for rep in out.reports.values() for row in rep.message_events()]
+        rows.sort(key=lambda r: (r.t_send_s, r.sender, r.seq, r.receiver))
         for row in rows:
             w.writerow(["" if v is None else v for v in row])
     written.append(path)

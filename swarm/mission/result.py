@@ -115,20 +115,21 @@ def assemble_result(out: MissionOutcome, processes: int | None = None) -> Missio
     n = s.robots.count
     end = out.end
     t_end = float(end.t_end) if end is not None else float(s.mission.t_max)
-    reps = [out.reports.get(i, {}) for i in range(n)]
+    reps = [out.reports[i] for i in range(n) if i in out.reports]
     rmse = [sim.mapping_rmse(out.knowledge[i]) if i in out.knowledge else None for i in range(n)]
     known = [r for r in rmse if r is not None]
     dropped: dict[str, int] = {}
     for r in reps:
-        for cause, c in r.get("dropped", {}).items():
-            dropped[cause] = dropped.get(cause, 0) + int(c)
-    decision_ms = [ms for r in reps for ms in r.get("decision_ms", [])]
-    delivered = sum(int(r.get("delivered", 0)) for r in reps)
-    aoi_sum = sum(float(r.get("aoi_sum_s", 0.0)) for r in reps)
-    bytes_sent = sum(int(r.get("radio_bytes_sent", 0)) for r in reps)
-    obs_sent = sum(int(r.get("observations_sent", 0)) for r in reps)
+        for cause, c in r.dropped.items():
+            dropped[cause] = dropped.get(cause, 0) + c
+    decision_ms = np.concatenate([r.decision_ms for r in reps]) if reps else np.empty(0)
+    delivered = sum(r.delivered for r in reps)
+    aoi_sum = sum(r.aoi_sum_s for r in reps)
+    bytes_sent = sum(r.radio_bytes_sent for r in reps)
+    obs_sent = sum(r.observations_sent for r in reps)
     codec = Codec(s.arena.bounds, compact=True)
-    gains = [r["knowledge_gain_mean"] for r in reps if r.get("knowledge_gain_mean") is not None]
+    gains = [r.knowledge_gain_mean for r in reps if r.knowledge_gain_mean is not None]
+    decisions = [out.reports[i].decisions if i in out.reports else 0 for i in range(n)]
     ev_s = out.coordinator.get("events_per_s")
     return MissionResult(
         scenario=s.name,
@@ -147,31 +148,31 @@ def assemble_result(out: MissionOutcome, processes: int | None = None) -> Missio
         source=(float(sim.source[0]), float(sim.source[1])),
         mapping_rmse=float(np.mean(known)) if known else None,
         mapping_rmse_per_robot=rmse,
-        decisions_per_robot=float(np.mean([int(r.get("decisions", 0)) for r in reps])),
-        decisions=[int(r.get("decisions", 0)) for r in reps],
+        decisions_per_robot=float(np.mean(decisions)),
+        decisions=decisions,
         distance_m=float(sum(sim.distance_m(i, t_end) for i in range(n))),
         distance_per_robot_m=[float(sim.distance_m(i, t_end)) for i in range(n)],
-        messages_sent=sum(int(r.get("radio_sent", 0)) for r in reps),
-        messages_received=sum(
-            int(r.get("delivered", 0)) + sum(r.get("dropped", {}).values()) for r in reps
-        ),
+        messages_sent=sum(r.radio_sent for r in reps),
+        messages_received=sum(r.delivered + sum(r.dropped.values()) for r in reps),
         messages_delivered=delivered,
         messages_dropped=sum(dropped.values()),
         dropped_by_cause=dict(sorted(dropped.items())),
-        messages_malformed=sum(int(r.get("malformed", 0)) for r in reps),
+        messages_malformed=sum(r.malformed for r in reps),
         bytes_sent=bytes_sent,
         observations_sent=obs_sent,
         bytes_per_observation=bytes_sent / obs_sent if obs_sent else 0.0,
         bytes_per_observation_codec=bytes_per_observation(codec),
         aoi_mean_s=aoi_sum / delivered if delivered else None,
-        aoi_max_s=max((float(r.get("aoi_max_s", 0.0)) for r in reps), default=None)
-        if delivered
-        else None,
+        aoi_max_s=max((r.aoi_max_s for r in reps), default=None) if delivered else None,
         lost_robots=list(out.lost_robots),
         faults=spec.faults.model_dump(mode="json", exclude_defaults=True),
         clock_events=int(out.coordinator.get("events", 0)),
-        decision_ms_p50=_finite_or_none(np.percentile(decision_ms, 50)) if decision_ms else None,
-        decision_ms_p95=_finite_or_none(np.percentile(decision_ms, 95)) if decision_ms else None,
+        decision_ms_p50=_finite_or_none(np.percentile(decision_ms, 50))
+        if decision_ms.size
+        else None,
+        decision_ms_p95=_finite_or_none(np.percentile(decision_ms, 95))
+        if decision_ms.size
+        else None,
         events_per_s=_finite_or_none(ev_s) if ev_s is not None else None,
         startup_s=float(out.startup_s),
         wall_time_s=float(out.wall_time_s),

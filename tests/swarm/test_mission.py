@@ -189,9 +189,9 @@ def test_survivors_drop_a_dead_peers_plan_as_soon_as_the_clock_knows():
     survivors = [i for i in range(5) if i != 1]
     assert all(i in out.reports for i in survivors)
     for i in survivors:
-        plans = out.reports[i]["peer_plans"]
-        assert "1" not in plans, f"robot {i} still plans around the dead robot 1"
-        assert set(plans) == {str(j) for j in survivors if j != i}
+        plans = out.reports[i].peer_segments()
+        assert 1 not in plans, f"robot {i} still plans around the dead robot 1"
+        assert set(plans) == {j for j in survivors if j != i}
 
 
 def _with_snapshots(spec, times):

@@ -23,8 +23,11 @@ from transport.codec import (
     encode,
 )
 from transport.errors import DecodeError, DecodeErrorKind
+from transport.faults import CAUSES
 from transport.messages import (
     MAX_BATCH,
+    MAX_DECISIONS,
+    MAX_EVENTS,
     MAX_GRID,
     MAX_POINTS,
     MESSAGE_TYPES,
@@ -34,8 +37,11 @@ from transport.messages import (
     KnowledgeReply,
     Leg,
     Message,
+    MessageEvent,
     MissionEnd,
     Plan,
+    RobotReport,
+    event_row,
 )
 
 EPS = np.finfo(np.float64).eps
@@ -115,7 +121,29 @@ def mission_ends(draw):
     )
 
 
+@st.composite
+def reports(draw) -> RobotReport:
+    n = draw(st.integers(0, 6))
+    rows = []
+    for k in range(n):
+        cause = draw(st.sampled_from(["", *CAUSES]))
+        t = draw(times)
+        rows.append(event_row(t, k % 3, 4, k, 130 + k, not cause, cause, t + 0.5))
+    return RobotReport(
+        run="r", sender=draw(st.integers(0, 50)), seq=0, t=draw(times),
+        decisions=draw(counts), distance_m=draw(times), radio_sent=draw(counts),
+        radio_bytes_sent=draw(counts), observations_sent=draw(counts), received=draw(counts),
+        delivered=draw(counts), dropped=draw(st.dictionaries(st.sampled_from(CAUSES), counts)),
+        malformed=draw(counts), aoi_sum_s=draw(times), aoi_max_s=draw(times),
+        decision_ms=draw(st.integers(0, 5).flatmap(lambda m: arrays((m,)))), events=rows,
+        crashed=draw(st.booleans()), field_errors=draw(counts),
+        knowledge_gain_mean=draw(st.none() | st.floats(0, 1)), n_obs=draw(counts),
+        n_own_obs=draw(counts), position=(1.0, 2.0), peer_plans=[[1, 0.0, 0.0, 1.0, 1.0]],
+    )  # fmt: skip
+
+
 messages = st.one_of(
+    reports(),
     plans(),
     legs(),
     st.builds(
@@ -143,6 +171,39 @@ messages = st.one_of(
 
 ARENA = ((-24.0, 24.0), (-24.0, 24.0))
 COMPACT = Codec(ARENA)
+REPORT = RobotReport(
+    run="r", sender=2, seq=0, t=10.0, decisions=3, distance_m=2.0, radio_sent=3,
+    radio_bytes_sent=400, observations_sent=20, received=8, delivered=5, dropped={"loss": 2},
+    malformed=1, aoi_sum_s=4.0, aoi_max_s=2.0, decision_ms=[1.0, 2.5, 3.0],
+    events=[event_row(1.0, 0, 2, 0, 130, True, None, 1.0),
+            event_row(1.0, 1, 2, 0, 131, False, "loss", None)],
+    crashed=False, field_errors=0, knowledge_gain_mean=0.25, n_obs=30, n_own_obs=12,
+    position=(0.5, 0.5), peer_plans=[[0, 0.0, 0.0, 1.0, 1.0], [1, 1.0, 0.0, 1.0, 2.0]],
+)  # fmt: skip
+
+
+def test_report_round_trips_and_reads_back_typed():
+    out = decode(encode(REPORT), RobotReport)
+    assert out == REPORT
+    assert out.message_events() == [
+        MessageEvent(1.0, 0, 2, 0, 130, True, "", 1.0),
+        MessageEvent(1.0, 1, 2, 0, 131, False, "loss", None),
+    ]
+    assert out.peer_segments() == {0: ((0.0, 0.0), (1.0, 1.0)), 1: ((1.0, 0.0), (1.0, 2.0))}
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"dropped": {"lsos": 1}}, "unknown drop cause"),
+        ({"events": [[0.0] * 7]}, "shape"),
+        ({"events": [[0.0, 0, 1, 0, 1, 1, 9, 0.0]]}, "cause codes"),
+        ({"decisions": -1}, "greater than or equal"),
+    ],
+)
+def test_report_schema_refuses_bad_values(change, match):
+    with pytest.raises(ValueError, match=match):
+        RobotReport(**(REPORT.model_dump() | change))
 
 
 def sample_plan(n: int = 5, **kw) -> Plan:
@@ -322,6 +383,14 @@ def test_largest_messages_fit_their_limits():
         KnowledgeQuery(**head, bounds=[[-1e308, 1e308]] * 2, nx=MAX_GRID, ny=MAX_GRID),
         KnowledgeReply(**head, mean=np.full((MAX_GRID,) * 2, 1e300),
                        std=np.full((MAX_GRID,) * 2, 1e300), n_obs=big, decisions=big),
+        RobotReport(**head, decisions=big, distance_m=1e308, radio_sent=big,
+                    radio_bytes_sent=big, observations_sent=big, received=big, delivered=big,
+                    dropped=dict.fromkeys(CAUSES, big), malformed=big, aoi_sum_s=1e308,
+                    aoi_max_s=1e308, decision_ms=np.full(MAX_DECISIONS, 1e300),
+                    events=np.tile([1e300, 1e9, 1e9, 1e15, 1e9, 0.0, 5.0, -1.0], (MAX_EVENTS, 1)),
+                    crashed=True, field_errors=big, knowledge_gain_mean=1e308, n_obs=big,
+                    n_own_obs=big, position=(1e308, 1e308),
+                    peer_plans=np.full((MAX_BATCH, 5), 1e300)),
     ]  # fmt: skip
     assert {type(m) for m in largest} == set(MESSAGE_TYPES)
     for msg in largest:
@@ -398,6 +467,7 @@ def test_schema_errors_name_the_field(cls):
         KnowledgeReply: KnowledgeReply(
             run="r", sender=0, seq=0, t=0, mean=[[0.0]], std=[[1.0]], n_obs=0, decisions=0
         ),
+        RobotReport: REPORT,
     }[cls]
     for i, name in enumerate(cls.model_fields):
         body = body_of(example)
