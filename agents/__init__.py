@@ -14,7 +14,7 @@ _EXPORTS: dict[str, str] = {
     "AgentError": "agents.errors",
     "PolicyError": "agents.errors",
     "Robot": "agents.robot",
-    "RobotConfig": "agents.robot",
+    "RobotConfig": "agents.config",
     "RobotStats": "agents.robot",
     "make_policy": "agents.policies",
     "pin_one_blas_thread": "agents.blas",

@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from agents.blas import pin_one_blas_thread
-from agents.brain.bayes_swarm import arena_gp
-from agents.brain.downsample import downsample
 from agents.brain.gp import GaussianProcess
-from agents.brain.policy import DecisionState, MotionSpec, Policy
+from agents.brain.knowledge import fit_knowledge_model, policy_knowledge_model
+from agents.brain.policy import DecisionState, Policy
+from agents.config import RobotConfig
 from agents.observations import ObservationLog
 from transport import keys
 from transport.bus import Bus
@@ -41,7 +41,7 @@ from transport.clock import MissionOver, Participant
 from transport.codec import Codec
 from transport.errors import DecodeError
 from transport.faults import FaultConfig, FaultInjector
-from transport.geometry import Arena, Segment, Track, leg_samples
+from transport.geometry import Segment, Track, leg_samples
 from transport.messages import (
     MAX_EVENTS,  # message-log rows a robot keeps (messages.csv)
     FieldQuery,
@@ -55,7 +55,7 @@ from transport.messages import (
     event_row,
 )
 
-__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotConfig", "RobotStats"]
+__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotStats"]
 
 log = logging.getLogger(__name__)
 
@@ -64,44 +64,6 @@ LEG = "sim/leg"
 END = "sim/end"
 ROBOT_STREAMS = (RADIO, END)
 MIN_LEG_M = 1e-6  # a shorter leg is a stay: the robot holds position for one sample period
-
-
-@dataclass(frozen=True)
-class RobotConfig:
-    """Plain values a robot is configured with (taken from the scenario by ``swarm``).
-
-    Attributes:
-        run: run id (key prefix).
-        robot: this robot's id, 0-based.
-        n_robots: configured swarm size (Alg. 1's fan-out).
-        start: start position.
-        arena: arena bounds.
-        motion: speed, sample rate, spread, epsilon.
-        first_horizon_s, horizon_s: decision horizons T (first decision, then the rest).
-        decision_time_s: virtual time a decision takes (0 by default).
-        seed: mission seed.
-        faults: the radio fault model (applied by this robot to what it receives).
-        crash_at_s: scheduled crash time of this robot (None: no crash).
-        field_timeout_s: how long to wait for the simulator's reading.
-        plan_expiry_s: a peer's plan is forgotten when this long past its planned arrival with
-            no newer plan (the peer may be out of range). Peers the clock reports dead
-            (``Participant.lost``, from liveliness) are dropped at once.
-    """
-
-    run: str
-    robot: int
-    n_robots: int
-    start: tuple[float, float]
-    arena: Arena
-    motion: MotionSpec
-    first_horizon_s: float = 4.0
-    horizon_s: float = 10.0
-    decision_time_s: float = 0.0
-    seed: int = 0
-    faults: FaultConfig | None = None
-    crash_at_s: float | None = None
-    field_timeout_s: float = 10.0
-    plan_expiry_s: float = 30.0
 
 
 @dataclass
@@ -174,21 +136,17 @@ class Robot:
         self.bus.serve(keys.report(self.cfg.run, self.cfg.robot), self._on_report)
 
     def knowledge_model(self) -> GaussianProcess | None:
-        """The robot's GP of the signal (the policy's, or one fitted to the robot's data)."""
-        gp = getattr(self.policy, "gp", None)
-        if isinstance(gp, GaussianProcess) and gp.fitted:
-            return gp
+        """The robot's GP of the signal: the policy's own, or one fitted to the robot's data."""
+        own = policy_knowledge_model(self.policy)
+        if own is not None:
+            return own
         X, y, _ = self._data()
-        if len(y) < 2:
-            return None
         # The thinning keeps points near the robot, so the model depends on where it is too.
         key = (len(y), float(self.position[0]), float(self.position[1]))
         if self._knowledge_cache is not None and self._knowledge_cache[0] == key:
             return self._knowledge_cache[1]
-        reach = self.cfg.motion.speed_mps * self.cfg.horizon_s
-        keep = downsample(X, 400, self.position, near_radius_m=2.0 * reach)
-        model = arena_gp(self.cfg.arena, self.cfg.motion)
-        model.fit(X[keep], y[keep])
+        cfg = self.cfg
+        model = fit_knowledge_model(X, y, self.position, cfg.arena, cfg.motion, cfg.horizon_s)
         self._knowledge_cache = (key, model)
         return model
 

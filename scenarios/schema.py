@@ -40,6 +40,7 @@ __all__ = [
 
 MAX_ROBOTS = 1000
 MAX_PEAKS = 10_000
+MAX_PARAMS = 64
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0)]
@@ -131,20 +132,48 @@ class Mission(_Model):
     decision_time_s: NonNegative = 0.0
 
 
+LEGACY_POLICY_KEYS = ("alpha", "n_max")
+"""Bayes-Swarm's parameters that older files wrote directly under ``[policy]``."""
+
+
 class PolicySpec(_Model):
-    """Which search policy the robots run and its parameters.
+    """Which search policy the robots run, and its parameters.
 
     Attributes:
-        name: policy name (``bayes-swarm``, or a baseline the runner knows).
-        alpha: exploitation weight of the Bayes-Swarm acquisition, in [0, 1].
-        n_max: observation budget before down-sampling, >= 10.
-        params: policy-specific parameters, names to finite numbers, strings or booleans.
+        name: policy name (``bayes-swarm``, or a baseline; see ``swarm policies``).
+        params: the policy's own parameters (``[policy.params]``), names to finite numbers,
+            strings or booleans; checked against the policy when the mission is built
+            (``swarm policies`` lists what each policy takes). Bayes-Swarm's exploitation
+            weight is ``params.alpha``.
+
+    Files written before parameters moved under ``[policy.params]`` keep loading: an ``alpha`` or
+    ``n_max`` directly under ``[policy]`` is read as ``policy.params.alpha`` / ``n_max``.
     """
 
     name: Name = "bayes-swarm"
-    alpha: Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1.0)] = 0.4
-    n_max: Annotated[int, Field(strict=True, ge=10, le=1_000_000)] = 400
     params: dict[str, ParamValue] = Field(default_factory=dict)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy(cls, data: Any) -> Any:
+        if not isinstance(data, Mapping) or not any(k in data for k in LEGACY_POLICY_KEYS):
+            return data
+        data = dict(data)
+        params = dict(data.get("params") or {}) if isinstance(data.get("params"), Mapping) else {}
+        for key in LEGACY_POLICY_KEYS:
+            if key in data:
+                if key in params:
+                    raise _custom(
+                        f"is given twice, as policy.{key} and policy.params.{key}; keep only "
+                        f"policy.params.{key}",
+                        data[key],
+                        sub=key,
+                    )
+                params[key] = data.pop(key)
+        if "params" in data and not isinstance(data["params"], Mapping):
+            return data  # let the params check report it
+        data["params"] = params
+        return data
 
     @field_validator("params", mode="before")
     @classmethod
@@ -152,6 +181,8 @@ class PolicySpec(_Model):
         # Checked by hand: a union's per-member errors would bury the one useful message.
         if not isinstance(params, Mapping):
             raise _custom("must be a table", params)
+        if len(params) > MAX_PARAMS:
+            raise _custom(f"must have at most {MAX_PARAMS} entries", len(params))
         for key, value in params.items():
             if not isinstance(key, str) or not key:
                 raise _custom("parameter names must be non-empty strings", key)
@@ -159,7 +190,15 @@ class PolicySpec(_Model):
                 raise _custom("must be a number, a string or a boolean", value, sub=f".{key}")
             if isinstance(value, float) and not math.isfinite(value):
                 raise _custom("must be a finite number", value, sub=f".{key}")
+            if isinstance(value, str) and len(value) > 256:
+                raise _custom("must be at most 256 characters", value[:40] + "...", sub=f".{key}")
         return params
+
+    @property
+    def alpha(self) -> float | None:
+        """``params.alpha`` if given (Bayes-Swarm's exploitation weight), else None."""
+        value = self.params.get("alpha")
+        return float(value) if isinstance(value, int | float) else None
 
 
 class Scenario(_Model):
@@ -217,12 +256,14 @@ class Scenario(_Model):
         """Return a copy with some values replaced, validated again.
 
         ``None`` leaves a value unchanged. ``params`` and ``faults`` are merged key by key into
-        the scenario's own tables (a given key replaces the scenario's). ``updates`` maps dotted
+        the scenario's own tables (a given key replaces the scenario's). A ``policy`` other than
+        the scenario's starts from that policy's defaults: the file's ``[policy.params]`` belong
+        to its own policy. ``updates`` maps dotted
         paths to values (``{"robots.speed": 0.2, "mission.epsilon": 0.1}``) and is applied last.
 
         Args:
             robots: ``robots.count``.
-            alpha: ``policy.alpha``.
+            alpha: ``policy.params.alpha``.
             policy: ``policy.name``.
             seed: ``seed``.
             t_max: ``mission.t_max`` in seconds.
@@ -236,12 +277,15 @@ class Scenario(_Model):
 
         Raises:
             ScenarioError: an override is invalid (source ``<name> (overrides)``), e.g.
-                ``case4 (overrides): policy.alpha: must be <= 1 (got 2)``.
+                ``case4 (overrides): robots.count: must be >= 1 (got 0)``.
         """
         data = self.model_dump()
+        if policy is not None and policy != self.policy.name:
+            # The file's parameters are its own policy's; another policy starts from its defaults.
+            data["policy"]["params"] = {}
         simple = {
             "robots.count": robots,
-            "policy.alpha": alpha,
+            "policy.params.alpha": alpha,
             "policy.name": policy,
             "seed": seed,
             "mission.t_max": t_max,

@@ -55,12 +55,14 @@ class BayesSwarmPolicy:
     Args:
         arena: the arena bounds.
         motion: speed V, sample rate, Alg. 1's spread Δθ, success radius ε.
+        seed: mission seed; with (robot, decision index) it sets the angular phase of the
+            candidate rays (``keyed_uniform(seed, "policy", "bayes-swarm", robot, k)``).
+        robot, n_robots: this robot's id and the swarm size (every policy takes them; the
+            decision state carries them too).
         alpha: exploitation coefficient α of Eq. (8), in [0, 1].
         n_max: down-sampling budget N_max (Alg. 2).
         refit_every: hyperparameters are re-fitted every this many decisions (Cholesky appends or
             refactorisations with fixed hyperparameters in between).
-        seed: mission seed; with (robot, decision index) it sets the angular phase of the
-            candidate rays (``keyed_uniform(seed, "policy", "bayes-swarm", robot, k)``).
         n_rays, n_radii: the candidate fan (rays × radii per ray).
         grid_size: the coarse grid of the x̄* search (grid_size² cells).
         min_points_for_mle: below this, prior hyperparameters are used.
@@ -82,11 +84,13 @@ class BayesSwarmPolicy:
         self,
         arena: Arena,
         motion: MotionSpec,
+        *,
+        seed: int = 0,
+        robot: int = 0,
+        n_robots: int = 1,
         alpha: float = 0.4,
         n_max: int = 400,
         refit_every: int = 4,
-        seed: int = 0,
-        *,
         n_rays: int = 64,
         n_radii: int = 8,
         grid_size: int = 50,
@@ -127,6 +131,10 @@ class BayesSwarmPolicy:
             prior_length_scale_m=prior_length_scale_m,
         )
         self.x_star_: np.ndarray | None = None
+
+    def knowledge_model(self) -> GaussianProcess | None:
+        """The robot's knowledge model: this policy's GP once it has been fitted."""
+        return self.gp if self.gp.fitted else None
 
     @property
     def sample_spacing_m(self) -> float:

@@ -69,12 +69,22 @@ class Decision:
 
 @runtime_checkable
 class Policy(Protocol):
-    """A search policy: the next waypoint from what the robot knows.
+    """A search policy: the next waypoint from what the robot knows. Public and stable.
 
-    Implementations are constructed with plain values (arena, motion, parameters, seed) — never
-    with a scenario object or ground truth — and keep whatever model state they like between
-    calls (a GP's warm-started hyperparameters, a lane cursor). ``decide`` must return a waypoint
-    inside the arena within ``speed_mps * horizon_s`` of ``state.position``.
+    Construction (the one signature every policy has, called by ``agents.policies``)::
+
+        Policy(arena: Arena, motion: MotionSpec, *, seed: int, robot: int, n_robots: int,
+               **params)
+
+    with plain values only — never a scenario object or ground truth; ``params`` are the
+    policy's own keyword parameters (the scenario's ``[policy.params]``, ``--param``). A policy
+    keeps whatever model state it likes between calls (a GP's warm-started hyperparameters, a
+    lane cursor). ``decide`` must return a waypoint inside the arena within
+    ``speed_mps * horizon_s`` of ``state.position``; the runtime clips it to both anyway.
+
+    Optional: ``knowledge_model() -> GaussianProcess | None``, the policy's own model of the
+    signal (for the mapping error and the figures). Without it, or while it returns None, the
+    runtime fits a GP with the arena's priors to the robot's data.
     """
 
     name: str

@@ -38,6 +38,7 @@ __all__ = [
     "fault_value",
     "plot_dir",
     "policy_label",
+    "policy_order",
     "quartiles",
     "time_to_find",
 ]
@@ -78,10 +79,23 @@ def fault_value(row: Row, key: str) -> float | None:
 
 
 def policy_label(row: Row) -> str:
-    """``bayes-swarm α=0.4`` for Bayes-Swarm (alpha matters), the policy name otherwise."""
-    if row["policy"] == "bayes-swarm":
-        return f"bayes-swarm α={row['alpha']:g}"
-    return str(row["policy"])
+    """The policy's name, with the values of the parameters that tell its runs apart (the
+    registry's ``label_params``): ``bayes-swarm α=0.4``, ``random-walk``."""
+    from agents.policies import POLICIES
+
+    info = POLICIES.get(str(row["policy"]))
+    if info is None:  # a policy not installed here: its name
+        return str(row["policy"])
+    shown = {p: row.get(p) for p in info.label_params}
+    return info.run_label(shown).replace(info.label, info.name, 1)
+
+
+def policy_order(name: str) -> tuple[int, str]:
+    """Where a policy goes in tables and figures (the registry's order, then the name)."""
+    from agents.policies import POLICIES
+
+    info = POLICIES.get(name)
+    return (info.order if info is not None else 1000, name)
 
 
 def _ok(rows: Iterable[Row]) -> list[Row]:
@@ -226,11 +240,7 @@ def draw_scalability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
 
 
 def _label_order(labels: Iterable[str]) -> list[str]:
-    order = ["bayes-swarm", "exhaustive", "random-walk", "levy-walk", "pso"]
-    return sorted(
-        set(labels),
-        key=lambda s: (next((i for i, o in enumerate(order) if s.startswith(o)), 99), s),
-    )
+    return sorted(set(labels), key=lambda s: (policy_order(s.split(" ", 1)[0]), s))
 
 
 def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:

@@ -98,10 +98,10 @@ def _success(rows: Sequence[Row]) -> str:
 
 
 def _default_alpha(scenario: str) -> float | None:
-    from scenarios import load_scenario
+    from swarm.sweep.studies import default_alpha
 
     try:
-        return float(load_scenario(scenario).policy.alpha)
+        return default_alpha(scenario)
     except Exception:  # a scenario file that is gone: no default to mark
         return None
 

@@ -20,7 +20,8 @@ def add_parsers(sub: Any) -> None:
     sc.add_argument("name", nargs="?")
     sc.add_argument("--json", action="store_true")
 
-    sub.add_parser("policies", help="list the search policies")
+    pol = sub.add_parser("policies", help="list the search policies and their parameters")
+    pol.add_argument("--json", action="store_true")
 
     bench = sub.add_parser("bench", help="performance figures as JSON")
     bench.add_argument("what", choices=["decision", "transport", "mission", "all"])
@@ -30,12 +31,13 @@ def add_parsers(sub: Any) -> None:
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
     from scenarios import GaussianMixtureField, builtin_names, load_scenario
+    from swarm.sweep.studies import default_alpha
 
     if args.action == "list":
         rows = []
         for name in builtin_names():
             s = load_scenario(name)
-            rows.append((name, s.description, s.robots.count, s.mission.t_max, s.policy.alpha))
+            rows.append((name, s.description, s.robots.count, s.mission.t_max, default_alpha(name)))
         if args.json:
             print(
                 json.dumps(
@@ -59,7 +61,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         for col in ("name", "description", "robots", "t_max (s)", "default α"):
             t.add_column(col)
         for r in rows:
-            t.add_row(r[0], r[1], str(r[2]), f"{r[3]:g}", f"{r[4]:g}")
+            t.add_row(r[0], r[1], str(r[2]), f"{r[3]:g}", "—" if r[4] is None else f"{r[4]:g}")
         Console().print(t)
         return 0
     if not args.name:
@@ -104,16 +106,40 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         f"ε = {m.epsilon} m, t_max = {m.t_max:g} s, horizons "
         f"{m.first_horizon:g} s then {m.horizon:g} s",
     )
-    t.add_row("policy", f"{s.policy.name}, α = {s.policy.alpha:g}, n_max = {s.policy.n_max}")
+    params = ", ".join(f"{k} = {v}" for k, v in sorted(s.policy.params.items()))
+    t.add_row("policy", f"{s.policy.name}" + (f" ({params})" if params else ""))
     Console().print(t)
     return 0
 
 
-def cmd_policies(_args: argparse.Namespace) -> int:
-    from agents.policies import policy_names
+def cmd_policies(args: argparse.Namespace) -> int:
+    from agents.policies import POLICIES
 
-    for name in policy_names():
-        print(name)
+    infos = sorted(POLICIES.values(), key=lambda i: (i.order, i.name))
+    if args.json:
+        rows = [
+            {
+                "name": i.name,
+                "label": i.label,
+                "description": i.description,
+                "class": f"{i.cls.__module__}:{i.cls.__qualname__}",
+                "knowledge_model": i.knowledge,
+                "params": i.params,
+            }
+            for i in infos
+        ]
+        print(json.dumps(rows, default=str))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="search policies (parameters go under \\[policy.params] or --param)")
+    for col in ("name", "description", "knowledge model", "parameters (default)"):
+        t.add_column(col)
+    for i in infos:
+        params = ", ".join(f"{k}={v}" for k, v in i.params.items())
+        t.add_row(i.name, i.description, i.knowledge, params or "—")
+    Console(width=160).print(t)
     return 0
 
 

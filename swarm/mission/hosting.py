@@ -38,8 +38,6 @@ def robot_policy(spec: MissionSpec, robot: int) -> Policy:
         s.policy.name,
         cfg.arena,
         cfg.motion,
-        alpha=s.policy.alpha,
-        n_max=s.policy.n_max,
         seed=s.seed,
         robot=robot,
         n_robots=s.robots.count,

@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from swarm.mission.runner import MissionOutcome
+from swarm.mission.spec import policy_param
 from transport.codec import Codec, bytes_per_observation
 
 __all__ = [
@@ -50,7 +51,7 @@ class MissionResult(BaseModel):
     scenario: str
     policy: str
     robots: int
-    alpha: float
+    alpha: float | None
     seed: int
     clock: str
     processes: int
@@ -98,6 +99,10 @@ class MissionResult(BaseModel):
         return {k: v for k, v in self.model_dump().items() if k not in VARYING_FIELDS}
 
 
+def _float_or_none(x: Any) -> float | None:
+    return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else None
+
+
 def _finite_or_none(x: float) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
@@ -135,7 +140,7 @@ def assemble_result(out: MissionOutcome, processes: int | None = None) -> Missio
         scenario=s.name,
         policy=s.policy.name,
         robots=n,
-        alpha=float(s.policy.alpha),
+        alpha=_float_or_none(policy_param(s, "alpha")),
         seed=int(s.seed),
         clock=spec.clock,
         processes=int(processes),

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 from agents.brain.policy import MotionSpec
-from agents.robot import RobotConfig
+from agents.config import RobotConfig
+from agents.errors import PolicyError
 from scenarios.schema import Scenario
 from swarm.errors import MissionSpecError
 from transport.faults import FaultConfig
@@ -23,6 +24,7 @@ __all__ = [
     "ClockMode",
     "MissionSpec",
     "build_mission_spec",
+    "policy_param",
     "robot_config",
 ]
 
@@ -145,8 +147,23 @@ def build_mission_spec(
         faults=fault_config,
         snapshot_times=snapshots,
     )
-    robot_policy(spec, 0)  # an unknown policy or parameter fails here, before any process starts
+    try:
+        robot_policy(spec, 0)  # an unknown policy or a bad parameter fails before any process
+    except PolicyError as exc:
+        where = base.name if isinstance(scenario, Scenario) else str(scenario)
+        raise PolicyError(f"{where}: {exc}") from None
     return spec
+
+
+def policy_param(scenario: Scenario, name: str) -> Any:
+    """The value policy parameter ``name`` takes in this scenario: its own, else the policy's
+    default; None when the policy does not take it (e.g. ``alpha`` for a baseline)."""
+    from agents.policies import get_policy
+
+    if name in scenario.policy.params:
+        return scenario.policy.params[name]
+    info = get_policy(scenario.policy.name)
+    return info.params.get(name) if info.takes(name) else None
 
 
 def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:

@@ -203,8 +203,9 @@ class SweepGrid(BaseModel):
     fault_grid: list[str] = Field(default_factory=list)
     t_max_s: float | None = Field(default=None, gt=0, allow_inf_nan=False)
     params: dict[str, ParamValue] = Field(default_factory=dict)
-    alpha_policies: list[str] = Field(default_factory=lambda: ["bayes-swarm"])
-    """Policies that take ``alpha``; the others run once per grid point with alpha ``None``."""
+    alpha_policies: list[str] | None = None
+    """Policies that take ``alpha`` (default: those whose registry entry does); the others run
+    once per grid point with alpha ``None``."""
 
     @field_validator("scenarios", "policies", "alpha_policies", mode="before")
     @classmethod
@@ -397,6 +398,15 @@ def run_key(
     return "|".join(parts)
 
 
+def _takes_alpha(policy: str, listed: list[str] | None) -> bool:
+    if listed is not None:
+        return policy in listed
+    from agents.policies import POLICIES
+
+    info = POLICIES.get(policy)
+    return info is not None and info.takes("alpha")
+
+
 def expand(sweep: Sweep | SweepGrid) -> list[RunSpec]:
     """All runs of a sweep, in a deterministic order, each run key once.
 
@@ -409,7 +419,7 @@ def expand(sweep: Sweep | SweepGrid) -> list[RunSpec]:
     for g in grids:
         fault_settings = g.fault_settings()
         for scenario, policy in itertools.product(g.scenarios, g.policies):
-            alphas = g.alphas if policy in g.alpha_policies else [None]
+            alphas = g.alphas if _takes_alpha(policy, g.alpha_policies) else [None]
             for alpha, robots, faults, seed in itertools.product(
                 dict.fromkeys(alphas), g.robots, fault_settings, g.seeds
             ):

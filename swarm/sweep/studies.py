@@ -45,15 +45,18 @@ the full limit one such mission costs minutes of wall time); a baseline not done
 not found. Exhaustive search keeps its full limit (it is the yardstick of the speed-up)."""
 
 
-def default_alpha(scenario: str) -> float:
-    """The scenario's own alpha (``[policy] alpha`` of its TOML)."""
+def default_alpha(scenario: str) -> float | None:
+    """The alpha a scenario runs with when none is given (its ``[policy.params]`` alpha, else
+    the policy's default); None if its policy takes no alpha."""
     from scenarios import load_scenario
+    from swarm.mission.spec import policy_param
 
-    return float(load_scenario(scenario).policy.alpha)
+    value = policy_param(load_scenario(scenario), "alpha")
+    return float(value) if isinstance(value, int | float) else None
 
 
 def _alphas(case: str) -> list[float]:
-    return sorted({0.4, default_alpha(case)})
+    return sorted({0.4, default_alpha(case) or 0.4})
 
 
 def _seeds(quick: bool, full: int = 10, small: int = 3) -> str:

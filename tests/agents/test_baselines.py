@@ -77,14 +77,21 @@ def test_public_surface():
 
 @pytest.mark.parametrize("name", BASELINES)
 def test_registry_builds_a_policy(name):
-    p = make_policy(name, CASE2, MOTION, alpha=0.9, n_max=7, seed=3, robot=1, n_robots=2)
+    p = make_policy(name, CASE2, MOTION, seed=3, robot=1, n_robots=2)
     assert isinstance(p, Policy)
     assert p.name == name
 
 
 @pytest.mark.parametrize("name", BASELINES)
+def test_baselines_take_no_alpha(name):
+    # alpha is Bayes-Swarm's: a baseline given one says so, and names what it takes.
+    with pytest.raises(PolicyError, match=rf"policy '{name}' takes no parameter 'alpha'"):
+        make_policy(name, CASE2, MOTION, params={"alpha": 0.9})
+
+
+@pytest.mark.parametrize("name", BASELINES)
 def test_unknown_param_is_a_policy_error(name):
-    with pytest.raises(PolicyError, match=rf"policy '{name}': bad parameter.*'no_such_param'"):
+    with pytest.raises(PolicyError, match=rf"policy '{name}' takes no parameter 'no_such_param'"):
         make_policy(name, CASE2, MOTION, params={"no_such_param": 1})
 
 

@@ -92,7 +92,7 @@ def test_common_settings(name: str) -> None:
     assert (s.mission.first_horizon, s.mission.horizon) == (4.0, 10.0)
     assert s.mission.decision_time_s == 0.0
     assert s.field.noise_std == 0.0
-    assert s.policy.name == "bayes-swarm" and s.policy.n_max == 400
+    assert s.policy.name == "bayes-swarm" and s.policy.params["n_max"] == 400
     assert s.faults == {} and s.seed == 0
     assert s.robots.count == (3 if name == "smoke" else 5)
 

@@ -56,10 +56,6 @@ BAD_VALUES = [
         "horizon = 10.0\ndecision_time_s = -1.0",
         "mission.decision_time_s: must be >= 0 (got -1.0)",
     ),
-    ("alpha = 0.4", "alpha = 1.5", "policy.alpha: must be <= 1 (got 1.5)"),
-    ("alpha = 0.4", "alpha = -0.1", "policy.alpha: must be >= 0 (got -0.1)"),
-    ("n_max = 400", "n_max = 5", "policy.n_max: must be >= 10 (got 5)"),
-    ("n_max = 400", "n_max = 400.0", "policy.n_max: must be an integer (got 400.0)"),
     (
         'name = "bayes-swarm"',
         'name = ""',
@@ -67,12 +63,12 @@ BAD_VALUES = [
     ),
     (
         "n_max = 400",
-        "n_max = 400\nparams = { levy_mu = [1, 2] }",
+        "n_max = 400\nlevy_mu = [1, 2]",
         "policy.params.levy_mu: must be a number, a string or a boolean (got [1, 2])",
     ),
     (
         "n_max = 400",
-        "n_max = 400\nparams = { mu = nan }",
+        "n_max = 400\nmu = nan",
         "policy.params.mu: must be a finite number (got nan)",
     ),
     (
@@ -137,10 +133,10 @@ def test_error_carries_structured_fields(smoke_text: str, write_file) -> None:
 
 
 def test_several_issues_are_all_kept(smoke_text: str, write_file) -> None:
-    text = smoke_text.replace("speed = 0.1", "speed = -0.1").replace("alpha = 0.4", "alpha = 3.0")
-    with pytest.raises(ScenarioError, match=r"\[\+1 more: policy\.alpha\]$") as info:
+    text = smoke_text.replace("speed = 0.1", "speed = -0.1").replace("t_max = 60.0", "t_max = 0")
+    with pytest.raises(ScenarioError, match=r"\[\+1 more: mission\.t_max\]$") as info:
         load_scenario(write_file(text))
-    assert [i.path for i in info.value.issues] == ["robots.speed", "policy.alpha"]
+    assert [i.path for i in info.value.issues] == ["robots.speed", "mission.t_max"]
     assert "\n" not in str(info.value)
 
 
@@ -238,3 +234,19 @@ def test_errors_pickle(smoke_text: str, write_file) -> None:
 def test_odd_keys_are_quoted_on_one_line() -> None:
     with pytest.raises(ScenarioError, match=r"^<dict>: 'a\\nb': unknown key"):
         scenario_from_dict({"a\nb": 1})
+
+
+def test_files_with_parameters_under_policy_keep_loading(smoke_text: str, write_file) -> None:
+    # Before [policy.params], Bayes-Swarm's alpha and n_max sat directly under [policy].
+    old = smoke_text.replace("\n[policy.params]", "").replace(
+        "# what the policy takes: see `swarm policies`\n", ""
+    )
+    assert "[policy.params]" not in old
+    s = load_scenario(write_file(old))
+    assert s.policy.params == {"alpha": 0.4, "n_max": 400} and s.policy.alpha == 0.4
+
+
+def test_a_parameter_given_twice_says_which_to_keep(smoke_text: str, write_file) -> None:
+    text = smoke_text.replace('name = "bayes-swarm"\n', 'name = "bayes-swarm"\nalpha = 0.2\n')
+    with pytest.raises(ScenarioError, match=r"policy\.alpha: is given twice.*keep only policy"):
+        load_scenario(write_file(text))

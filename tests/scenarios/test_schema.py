@@ -38,12 +38,7 @@ def test_defaults_are_the_papers_settings() -> None:
     )
     assert (s.mission.epsilon, s.mission.first_horizon, s.mission.horizon) == (0.05, 4.0, 10.0)
     assert s.mission.decision_time_s == 0.0
-    assert (s.policy.name, s.policy.alpha, s.policy.n_max, s.policy.params) == (
-        "bayes-swarm",
-        0.4,
-        400,
-        {},
-    )
+    assert (s.policy.name, s.policy.alpha, s.policy.params) == ("bayes-swarm", None, {})
     assert s.field.noise_std == 0.0 and s.faults == {} and s.seed == 0 and s.description == ""
     # TOML integers are accepted for floats and stored as floats.
     assert s.arena.bounds == ((0.0, 10.0), (0.0, 5.0)) and isinstance(s.mission.t_max, float)
@@ -98,7 +93,7 @@ def test_overrides_apply_and_leave_the_original() -> None:
 def test_overrides_merge_params_and_faults() -> None:
     base = load_scenario("smoke").with_overrides(params={"a": 1}, faults={"loss": 0.1})
     s = base.with_overrides(params={"b": "x"}, faults={"loss": 0.3, "range_m": 5.0})
-    assert s.policy.params == {"a": 1, "b": "x"}
+    assert s.policy.params == {"alpha": 0.4, "n_max": 400, "a": 1, "b": "x"}
     assert s.faults == {"loss": 0.3, "range_m": 5.0}
 
 
@@ -110,8 +105,6 @@ def test_dotted_updates() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"alpha": 2}, "case4 (overrides): policy.alpha: must be <= 1 (got 2)"),
-        ({"alpha": -0.5}, "case4 (overrides): policy.alpha: must be >= 0 (got -0.5)"),
         ({"robots": 0}, "case4 (overrides): robots.count: must be >= 1 (got 0)"),
         ({"seed": -1}, "case4 (overrides): seed: must be >= 0 (got -1)"),
         ({"t_max": 0.0}, "case4 (overrides): mission.t_max: must be > 0 (got 0.0)"),
@@ -198,9 +191,8 @@ def scenario_dicts(draw: st.DrawFn) -> dict:
         },
         "policy": {
             "name": draw(st.sampled_from(["bayes-swarm", "random-walk", "levy", "pso"])),
-            "alpha": draw(st.floats(0, 1)),
-            "n_max": draw(st.integers(10, 10_000)),
-            "params": draw(params),
+            "params": draw(params)
+            | {"alpha": draw(st.floats(0, 1)), "n_max": draw(st.integers(10, 10_000))},
         },
         "faults": draw(st.dictionaries(st.sampled_from(["loss", "range_m"]), positive, max_size=2)),
     }
