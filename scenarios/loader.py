@@ -32,6 +32,8 @@ __all__ = [
 ]
 
 _TOML_POSITION = re.compile(r"\s*\(at line (\d+), column (\d+)\)$")
+MAX_SCENARIO_BYTES = 4 << 20
+"""The largest scenario file read (10,000 peaks, the most a field may have, take ~0.8 MB)."""
 
 
 def builtin_names() -> list[str]:
@@ -68,6 +70,12 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
         reason = "is a directory, not a file" if path.is_dir() else "no such file"
         raise ScenarioError(reason, source=os.fspath(path))
     try:
+        size = path.stat().st_size
+        if size > MAX_SCENARIO_BYTES:
+            raise ScenarioError(
+                f"is {size} bytes; a scenario file may have at most {MAX_SCENARIO_BYTES}",
+                source=os.fspath(path),
+            )
         raw = path.read_bytes()
     except OSError as exc:
         raise ScenarioError(f"cannot read: {exc.strerror or exc}", source=os.fspath(path)) from None
@@ -97,8 +105,17 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     Raises:
         ScenarioError: a TOML syntax error (with line and column) or a validation failure.
     """
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(
+            f"is {len(text)} characters; a scenario may have at most {MAX_SCENARIO_BYTES}",
+            source=source,
+        )
     try:
         data = tomllib.loads(text)
+    except RecursionError:
+        raise ScenarioError(
+            "invalid TOML: arrays or tables nested too deeply", source=source
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         message = str(exc)
         line = column = None

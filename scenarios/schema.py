@@ -26,6 +26,7 @@ from pydantic_core import PydanticCustomError
 
 from scenarios.errors import MISSING, Issue, ScenarioError
 from transport.geometry import Arena
+from transport.messages import MAX_POINTS
 
 __all__ = [
     "Arena",
@@ -41,6 +42,8 @@ __all__ = [
 MAX_ROBOTS = 1000
 MAX_PEAKS = 10_000
 MAX_PARAMS = 64
+MAX_OBSERVATIONS = 20_000_000
+"""Most observations a mission may produce (each robot may hold all of them)."""
 
 Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Positive = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0)]
@@ -237,6 +240,25 @@ class Scenario(_Model):
                 f"must lie inside the arena {[list(b) for b in self.arena.bounds]}",
                 list(self.robots.start),
                 sub="robots.start",
+            )
+        # Bound what a mission asks for before anything is allocated: one leg's samples travel
+        # in one field query, and every robot may end up holding every observation.
+        longest = max(self.mission.first_horizon, self.mission.horizon)
+        per_leg = longest * self.robots.sample_rate
+        if per_leg > MAX_POINTS:
+            raise _custom(
+                f"gives {per_leg:.4g} samples per leg (sample_rate x the longest horizon, "
+                f"{longest:g} s); at most {MAX_POINTS}: lower the rate or the horizon",
+                self.robots.sample_rate,
+                sub="robots.sample_rate",
+            )
+        total = self.robots.count * self.mission.t_max * self.robots.sample_rate
+        if total > MAX_OBSERVATIONS:
+            raise _custom(
+                f"lets the swarm take {total:.4g} observations (robots.count x t_max x "
+                f"robots.sample_rate); at most {MAX_OBSERVATIONS:.0e}: lower one of them",
+                self.mission.t_max,
+                sub="mission.t_max",
             )
         return self
 

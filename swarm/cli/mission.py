@@ -218,12 +218,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from transport.bus import BusConfig
 
     spec = mission_spec(args, run_id=args.run_id)
-    print(
-        f"simulator for run {spec.run}: waiting for {spec.scenario.robots.count} robots",
-        file=sys.stderr,
-    )
+
+    def announce(run_id: str, endpoints: list[str]) -> None:
+        _announce(run_id, endpoints)
+        print(f"simulator: waiting for {spec.scenario.robots.count} robots", file=sys.stderr)
+
     outcome = run_async(
-        run_mission(spec, External(BusConfig.client(args.connect)), on_start=_announce)
+        run_mission(spec, External(BusConfig.client(args.connect)), on_start=announce)
     )
     return _finish(outcome, args, args.out)
 

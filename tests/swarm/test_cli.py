@@ -165,3 +165,40 @@ def test_closed_stdout_ends_quietly():
     _, err = p.communicate(timeout=60)
     assert p.returncode == 141, err
     assert b"Traceback" not in err
+
+
+def _smoke_with(tmp_path: Path, name: str, old: str, new: str) -> str:
+    from importlib import resources
+
+    text = resources.files("scenarios").joinpath("builtin", "smoke.toml").read_text()
+    assert old in text
+    path = tmp_path / name
+    path.write_text(text.replace(old, new))
+    return str(path)
+
+
+@pytest.mark.parametrize(
+    ("make_args", "status", "needle"),
+    [
+        # bad input: exit 2, found before any work starts
+        (lambda d: ["agents", "case2", "--connect", "127.0.0.1:7447", "--run", "r", "--robots",
+                    "0"], 2, "has no protocol; write it as 'tcp/127.0.0.1:7447'"),
+        (lambda d: ["hub", "--listen", "tls/127.0.0.1:0"], 2, "TLS endpoints need certificates"),
+        (lambda d: ["run", _smoke_with(d, "deep.toml", "[mission]",
+                    "nest = " + "[" * 5000 + "]" * 5000 + "\n[mission]")], 2, "nested too deeply"),
+        (lambda d: ["run", _smoke_with(d, "rate.toml", "sample_rate = 1.0",
+                    "sample_rate = 1e9")], 2, "robots.sample_rate: gives 1e+10 samples per leg"),
+        (lambda d: ["run", "case2", "--param", "alpha=1.5"], 2, "'alpha' must be in [0, 1]"),
+        # a run that failed: exit 1
+        (lambda d: ["agents", "case2", "--connect", "tcp/127.0.0.1:9", "--run", "r", "--robots",
+                    "0"], 1, "no hub answers at tcp/127.0.0.1:9"),
+        (lambda d: ["sim", "case2", "--connect", "tcp/127.0.0.1:9", "--run", "r"], 1,
+         "no hub answers"),
+    ],
+)  # fmt: skip
+def test_expected_failures_are_one_error_line(tmp_path: Path, make_args, status, needle):
+    p = run_cli(*make_args(tmp_path), timeout=60)
+    assert p.returncode == status, p.stderr
+    lines = [line for line in p.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), p.stderr
+    assert needle in lines[0] and "Traceback" not in p.stderr
