@@ -59,10 +59,9 @@ __all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotStats"]
 
 log = logging.getLogger(__name__)
 
-RADIO = "radio"
-LEG = "sim/leg"
-END = "sim/end"
+RADIO, LEG, END = keys.RADIO_STREAM, keys.LEG_STREAM, keys.END_STREAM
 ROBOT_STREAMS = (RADIO, END)
+"""The counted streams a robot's clock participant subscribes to."""
 MIN_LEG_M = 1e-6  # a shorter leg is a stay: the robot holds position for one sample period
 
 

@@ -47,9 +47,9 @@ __all__ = ["LEG_STREAM", "SIM_STREAMS", "RobotTrack", "Simulator", "first_hit_ti
 
 log = logging.getLogger(__name__)
 
-LEG_STREAM = "sim/leg"
-END_STREAM = "sim/end"
+LEG_STREAM, END_STREAM = keys.LEG_STREAM, keys.END_STREAM
 SIM_STREAMS = (LEG_STREAM,)
+"""The counted streams the referee's clock participant subscribes to."""
 
 
 def first_hit_time(

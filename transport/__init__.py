@@ -24,8 +24,9 @@ _EXPORTS: dict[str, str] = {
     "ClockHost": "transport.clock",
     "Codec": "transport.codec",
     "ConfigError": "transport.errors",
+    "Counted": "transport.framing",
     "DecodeError": "transport.errors",
-    "Envelope": "transport.clock",
+    "Envelope": "transport.framing",
     "FaultConfig": "transport.faults",
     "FaultInjector": "transport.faults",
     "FieldQuery": "transport.messages",
@@ -36,6 +37,7 @@ _EXPORTS: dict[str, str] = {
     "Leg": "transport.messages",
     "Message": "transport.messages",
     "MissionEnd": "transport.messages",
+    "MissionObserver": "transport.observe",
     "MissionOver": "transport.errors",
     "Participant": "transport.clock",
     "Plan": "transport.messages",
@@ -53,6 +55,7 @@ _EXPORTS: dict[str, str] = {
     "keyed_rng": "transport.rng",
     "keyed_uniform": "transport.rng",
     "parse_fault_args": "transport.faults",
+    "read_counted": "transport.framing",
 }
 
 __all__ = sorted(_EXPORTS)

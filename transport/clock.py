@@ -19,10 +19,8 @@ import asyncio
 import contextlib
 import logging
 import math
-import struct
 import time
 import uuid
-from dataclasses import dataclass
 from typing import Literal, Protocol, runtime_checkable
 
 import msgpack
@@ -30,6 +28,7 @@ import msgpack
 from transport import keys
 from transport.bus import Bus
 from transport.errors import ClockError, GateTimeout, MissionOver
+from transport.framing import Envelope, frame, unframe
 
 __all__ = [
     "Clock",
@@ -89,36 +88,6 @@ class WallClock:
         t = _check_forward(t, self.now())
         while (left := t - self.now()) > 0:
             await asyncio.sleep(left / self.speed)
-
-
-# -- framing of counted messages ------------------------------------------------------------
-
-_MAGIC = b"SWF1"
-_HEADER = struct.Struct("<4siQd")  # magic, sender int32, seq uint64, t_send float64
-
-
-@dataclass(frozen=True, slots=True)
-class Envelope:
-    """A counted message as handed to a participant by ``take``."""
-
-    sender: int
-    seq: int
-    t_send: float
-    payload: bytes
-
-
-def frame(sender: int, seq: int, t_send: float, payload: bytes) -> bytes:
-    return _HEADER.pack(_MAGIC, sender, seq, t_send) + payload
-
-
-def unframe(data: bytes) -> Envelope | None:
-    """The envelope of a framed message, or None if it is malformed."""
-    if len(data) < _HEADER.size:
-        return None
-    magic, sender, seq, t_send = _HEADER.unpack_from(data)
-    if magic != _MAGIC or sender < keys.SIM_ID or not math.isfinite(t_send):
-        return None
-    return Envelope(sender, seq, t_send, bytes(data[_HEADER.size :]))
 
 
 # -- participants ---------------------------------------------------------------------------

@@ -3,6 +3,12 @@
 Two missions on one machine (or one network) use different run ids and so never hear each
 other. Build keys only through these functions so the layout is written down once.
 
+This module is also the observer API's map: the stream names (:data:`RADIO_STREAM`,
+:data:`LEG_STREAM`, :data:`END_STREAM`) and :func:`parse_stream_key` to read a key back (the
+message each stream carries is :data:`transport.framing.STREAM_MESSAGES`). A program following
+a mission subscribes to ``stream_all(run, name)`` and reads each sample with
+:func:`transport.framing.read_counted` (or iterates a :class:`transport.observe.MissionObserver`).
+
 ```
 swarm/<run>/radio/<robot>            Plan broadcasts (faults apply at the receiver)
 swarm/<run>/sim/field                queryable: FieldQuery -> FieldReading
@@ -21,6 +27,10 @@ from __future__ import annotations
 import re
 
 __all__ = [
+    "COUNTED_STREAMS",
+    "END_STREAM",
+    "LEG_STREAM",
+    "RADIO_STREAM",
     "RUN_ID_PATTERN",
     "SIM_ID",
     "alive",
@@ -30,6 +40,7 @@ __all__ = [
     "field",
     "knowledge",
     "parse_participant",
+    "parse_stream_key",
     "participant_name",
     "report",
     "root",
@@ -40,6 +51,15 @@ __all__ = [
 
 RUN_ID_PATTERN = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 SIM_ID = -1  # participant id of the simulator (ordered before robots at equal times)
+
+RADIO_STREAM = "radio"
+"""Robots' ``Plan`` broadcasts; the fault model applies at each receiver."""
+LEG_STREAM = "sim/leg"
+"""Robots' ``Leg`` telemetry to the referee (ground truth of motion; no faults)."""
+END_STREAM = "sim/end"
+"""The referee's ``MissionEnd``."""
+COUNTED_STREAMS = (RADIO_STREAM, LEG_STREAM, END_STREAM)
+"""The streams whose messages are framed and counted by the virtual clock."""
 
 
 def validate_run_id(run: str) -> str:
@@ -75,6 +95,21 @@ def stream(run: str, name: str, sender: int) -> str:
 def stream_all(run: str, name: str) -> str:
     """Key expression matching every sender on a stream."""
     return f"{root(run)}/{name}/*"
+
+
+def parse_stream_key(key: str) -> tuple[str, str, int] | None:
+    """``swarm/<run>/<stream>/<sender>`` -> ``(run, stream, sender)``, or None for any other key
+    (another layout, an unknown stream, a bad run id or sender)."""
+    parts = key.split("/")
+    if len(parts) < 4 or parts[0] != "swarm" or not RUN_ID_PATTERN.match(parts[1]):
+        return None
+    stream = "/".join(parts[2:-1])
+    if stream not in COUNTED_STREAMS:
+        return None
+    try:
+        return parts[1], stream, parse_participant(parts[-1])
+    except ValueError:
+        return None
 
 
 def field(run: str) -> str:

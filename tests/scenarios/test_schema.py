@@ -176,17 +176,17 @@ def scenario_dicts(draw: st.DrawFn) -> dict:
             "peaks": draw(st.lists(peak, min_size=1, max_size=4)),
         },
         "robots": {
-            "count": draw(st.integers(1, 1000)),
+            "count": draw(st.integers(1, 200)),
             "start": [x0, y0 + h],
             "speed": draw(positive),
-            "sample_rate": draw(positive),
+            "sample_rate": draw(st.floats(1e-3, 10.0)),  # <= 4096 samples per leg
             "spread_deg": draw(st.floats(1e-3, 360.0)),
         },
         "mission": {
             "epsilon": draw(positive),
-            "t_max": draw(positive),
-            "first_horizon": draw(positive),
-            "horizon": draw(positive),
+            "t_max": draw(st.floats(1e-3, 1e4)),  # <= 2e7 observations per mission
+            "first_horizon": draw(st.floats(1e-3, 400.0)),
+            "horizon": draw(st.floats(1e-3, 400.0)),
             "decision_time_s": draw(st.floats(0, 10)),
         },
         "policy": {
