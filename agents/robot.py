@@ -182,26 +182,13 @@ class Robot:
         """This robot's counters and message log (served on ``robot/<id>/report``)."""
         s = self.stats
         plans = [(k, *v.start.tolist(), *v.end.tolist()) for k, v in sorted(self._peers.items())]
+        counters = {k: getattr(s, k) for k in RobotReport.model_fields if hasattr(s, k)}
         return RobotReport(
             run=self.cfg.run,
             sender=self.cfg.robot,
             seq=0,
             t=self.p.now(),
-            decisions=s.decisions,
-            distance_m=s.distance_m,
-            radio_sent=s.radio_sent,
-            radio_bytes_sent=s.radio_bytes_sent,
-            observations_sent=s.observations_sent,
-            received=s.received,
-            delivered=s.delivered,
-            dropped=dict(s.dropped),
-            malformed=s.malformed,
-            aoi_sum_s=s.aoi_sum_s,
-            aoi_max_s=s.aoi_max_s,
-            decision_ms=s.decision_ms,
-            events=s.events,
-            crashed=s.crashed,
-            field_errors=s.field_errors,
+            **counters,
             knowledge_gain_mean=s.gain_sum / s.gain_count if s.gain_count else None,
             n_obs=len(self._obs),
             n_own_obs=self._obs.n_own(),

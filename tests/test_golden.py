@@ -15,19 +15,10 @@ from pathlib import Path
 import pytest
 
 from swarm.cli import main
+from tests.data.golden.record import VOLATILE
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
 CASES = [p.name for p in sorted(GOLDEN.iterdir()) if p.is_dir()]
-# Differ between runs or placements by nature (wall times) or by definition (placement, version).
-VOLATILE = {
-    "wall_time_s",
-    "startup_s",
-    "decision_ms_p50",
-    "decision_ms_p95",
-    "events_per_s",
-    "processes",
-    "version",
-}
 
 
 def test_golden_set_is_complete() -> None:
