@@ -291,6 +291,8 @@ class ClockHost:
         mode: ``"virtual"`` (a VirtualCoordinator decides) or ``"wall"`` (WallClock).
         speed, epoch: the WallClock's, in wall mode.
         gate_timeout_s: how long a release may wait for announced messages before GateTimeout.
+        identity: who hosts these participants (a role name of ``swarm certs``, e.g.
+            ``agents-0``; default ``anon``): the first chunk of the host's clock keys.
 
     Create it inside the running event loop. Several hosts may share one bus (e.g. the
     simulator's and the robots' in one process); they hand each other messages directly.
@@ -305,6 +307,7 @@ class ClockHost:
         speed: float = 1.0,
         epoch: float | None = None,
         gate_timeout_s: float = 5.0,
+        identity: str = "anon",
     ) -> None:
         if mode not in ("virtual", "wall"):
             raise ValueError(f"'mode' must be 'virtual' or 'wall' (got {mode!r})")
@@ -313,7 +316,10 @@ class ClockHost:
         self.mode = mode
         self.wall = WallClock(speed, epoch) if mode == "wall" else None
         self.gate_timeout_s = gate_timeout_s
-        self.id = uuid.uuid4().hex[:16]
+        # "<identity>/<uuid>": the identity (a role such as "sim" or "agents-0") comes first so
+        # that the hub's access control can bind a host's report and control keys to it.
+        self.identity = keys.validate_chunk(identity, "identity")
+        self.id = f"{self.identity}/{uuid.uuid4().hex[:16]}"
         self.participants: dict[int, Participant] = {}
         self.stats = {"received": 0, "duplicates": 0, "malformed": 0, "releases": 0}
         self.ended: asyncio.Future = asyncio.get_running_loop().create_future()

@@ -46,6 +46,7 @@ __all__ = [
     "root",
     "stream",
     "stream_all",
+    "validate_chunk",
     "validate_run_id",
 ]
 
@@ -67,6 +68,16 @@ def validate_run_id(run: str) -> str:
     if not isinstance(run, str) or not RUN_ID_PATTERN.match(run):
         raise ValueError(f"run id must be 1-64 characters of [A-Za-z0-9_-] (got {run!r})")
     return run
+
+
+CHUNK_PATTERN = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+
+
+def validate_chunk(value: str, what: str = "key chunk") -> str:
+    """Return ``value`` if it is one key chunk of ``[A-Za-z0-9_-]`` (1-64), else ValueError."""
+    if not isinstance(value, str) or not CHUNK_PATTERN.match(value):
+        raise ValueError(f"{what} must be 1-64 characters of [A-Za-z0-9_-] (got {value!r})")
+    return value
 
 
 def participant_name(pid: int) -> str:

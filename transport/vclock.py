@@ -7,7 +7,8 @@ counts, done) and picks the next release; :class:`VirtualCoordinator` wires it t
 Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
 
 - ``rep/<host>``  host -> coordinator: ``{h, r: [[pid, step, wake, wake_on, sent, done, prio]]}``
-  sent whenever a participant blocks or finishes (and again on ``sync``).
+  sent whenever a participant blocks or finishes (and again on ``sync``). A host id is
+  ``<identity>/<uuid>`` (two key chunks), the identity being the host's role.
 - ``ctl/<host>``  coordinator -> host: release ``{pid, t, step, cut}``, ``cut`` being the
   global sent counts ``{stream: {sender: n}}``.
 - ``ctl/all``     coordinator -> every host: ``{sync: 1}`` (repeat your reports).
@@ -172,6 +173,8 @@ class VirtualCoordinator:
         self._t0 = 0.0
         self._t_start: float | None = None
         self._running = False
+        self._rep_prefix = keys.clock(self.run_id, "rep", "")
+        self.malformed = 0  # control messages refused (bad encoding, a host naming another)
 
     async def run(self) -> dict:
         """Coordinate until the end; returns ``{events, t, reason, wall_s, ...}``."""
@@ -185,7 +188,7 @@ class VirtualCoordinator:
         self._owned += [
             self._all,
             self._end_pub,
-            bus.subscribe_callback(keys.clock(run, "rep", "*"), self._on_report),
+            bus.subscribe_callback(keys.clock(run, "rep", "**"), self._on_report),
             bus.watch_liveliness(keys.alive_all(run), self._on_alive),
         ]
         self._token = bus.declare_token(keys.clock(run, "coord"))
@@ -230,11 +233,19 @@ class VirtualCoordinator:
     def _on_report(self, key: str, data: bytes) -> None:
         if self.ended.done():
             return
+        # The host is who published on the key (the hub's access control binds keys to
+        # identities); a payload naming another host is refused.
+        host = key[len(self._rep_prefix) :]
         try:
             msg = msgpack.unpackb(data, strict_map_key=False)
-            host, rows = str(msg["h"]), list(msg["r"])
+            named, rows = str(msg["h"]), list(msg["r"])
         except Exception:
-            log.exception("coordinator: malformed report on %s", key)
+            self.malformed += 1
+            log.warning("coordinator: malformed report on %s", key)
+            return
+        if named != host:
+            self.malformed += 1
+            log.warning("coordinator: report on %s names host %r", key, named[:80])
             return
         self._on_rows(host, rows)
 
