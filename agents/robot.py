@@ -59,6 +59,10 @@ __all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotStats"]
 
 log = logging.getLogger(__name__)
 
+FIELD_TRIES = 240
+FIELD_RETRY_S = 0.5
+"""On the virtual clock a field query the simulator did not answer is sent again, every half
+second for up to two minutes (a hub restart is an outage, not a lost reading)."""
 RADIO, LEG, END = keys.RADIO_STREAM, keys.LEG_STREAM, keys.END_STREAM
 ROBOT_STREAMS = (RADIO, END)
 """The counted streams a robot's clock participant subscribes to."""
@@ -341,8 +345,17 @@ class Robot:
         )
         self._query_seq += 1
         self._samples += len(pts)
+        payload = self.codec.encode(query)
+        # On the virtual clock no time passes while the robot waits, so it asks again until the
+        # simulator answers (a hub restart is an outage, not a lost reading); on the wall clock
+        # time moves on, and it carries on without the samples after one try.
+        tries = FIELD_TRIES if self.p.host.mode == "virtual" else 1
         replies = await self.bus.query(
-            keys.field(cfg.run), self.codec.encode(query), timeout_s=cfg.field_timeout_s
+            keys.field(cfg.run),
+            payload,
+            timeout_s=cfg.field_timeout_s,
+            attempts=tries,
+            retry_s=FIELD_RETRY_S,
         )
         for r in replies:
             if not r.ok:

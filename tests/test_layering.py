@@ -39,6 +39,7 @@ PURE = [
     "transport.codec",
     "transport.errors",
     "transport.faults",
+    "transport.framing",
     "transport.geometry",
     "transport.keys",
     "transport.messages",
@@ -48,8 +49,13 @@ PURE = [
 IMPURE = {"asyncio", "zenoh", "multiprocessing", "threading"}
 RUNTIME_IMPURE = {"asyncio", "zenoh"}  # the standard library's logging imports threading
 IO_MODULES = {
+    "transport.barrier",
     "transport.bus",
     "transport.clock",
+    "transport.clock_host",
+    "transport.observe",
+    "transport.presence",
+    "transport.store",
     "transport.vclock",
     "transport.bench",
     "agents.robot",

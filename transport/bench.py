@@ -20,7 +20,7 @@ import time
 import uuid
 
 from transport.bus import Bus, BusConfig
-from transport.clock import ClockHost
+from transport.clock_host import ClockHost
 from transport.rng import keyed_rng
 from transport.vclock import VirtualCoordinator
 

@@ -336,6 +336,18 @@ class Bus:
     def zid(self) -> str:
         return str(self._session.info.zid())
 
+    def connected(self) -> bool:
+        """Whether this session reaches the network it was configured for: a client is
+        connected to a hub; an embedded, hub or peer session always counts as connected."""
+        if self._closed:
+            return False
+        if self.config.mode != "client":
+            return True
+        try:
+            return bool(self._session.info.routers_zid())
+        except Exception:  # a session in the middle of closing
+            return False
+
     def _check(self) -> None:
         if self._closed:
             raise BusClosed("the bus is closed")
@@ -440,9 +452,30 @@ class Bus:
     # -- query / reply ----------------------------------------------------------------------
 
     async def query(
-        self, selector: str, payload: bytes | None = None, timeout_s: float = 5.0
+        self,
+        selector: str,
+        payload: bytes | None = None,
+        timeout_s: float = 5.0,
+        *,
+        attempts: int = 1,
+        retry_s: float = 0.5,
     ) -> list[Reply]:
-        """Send a query and gather every reply until all repliers finish or ``timeout_s``."""
+        """Send a query and gather every reply until all repliers finish or ``timeout_s``.
+
+        Args:
+            attempts: ask again, ``retry_s`` apart, while no reply is ``ok`` (nobody answered,
+                e.g. during a hub outage), at most this many times in all.
+        """
+        for attempt in range(max(1, attempts)):
+            replies = await self._query_once(selector, payload, timeout_s)
+            if any(r.ok for r in replies) or attempt + 1 >= attempts:
+                return replies
+            await asyncio.sleep(retry_s)
+        return replies
+
+    async def _query_once(
+        self, selector: str, payload: bytes | None, timeout_s: float
+    ) -> list[Reply]:
         self._check()
         loop = self._loop
         done = loop.create_future()

@@ -4,7 +4,8 @@
 
 - :class:`WallClock`: real time, optionally scaled, counted from a mission epoch (so its values
   never look like ``time.time()`` and cannot be mixed with raw wall time by accident).
-- the virtual clock: :class:`ClockHost` (one per process) hands out :class:`Participant`
+- the virtual clock: :class:`~transport.clock_host.ClockHost` (one per process) hands out
+  :class:`Participant`
   objects that are clocks too; a :class:`~transport.vclock.VirtualCoordinator` advances time.
   In wall mode the same host and participants run on a :class:`WallClock` without coordinator.
 
@@ -20,19 +21,17 @@ import contextlib
 import logging
 import math
 import time
-import uuid
-from typing import Literal, Protocol, runtime_checkable
-
-import msgpack
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 from transport import keys
-from transport.bus import Bus
-from transport.errors import ClockError, GateTimeout, MissionOver
+from transport.errors import ClockError, MissionOver
 from transport.framing import Envelope, frame, unframe
+
+if TYPE_CHECKING:
+    from transport.clock_host import ClockHost
 
 __all__ = [
     "Clock",
-    "ClockHost",
     "Envelope",
     "MissionOver",
     "Participant",
@@ -127,7 +126,8 @@ class Participant:
 
     def now(self) -> float:
         if self.host.mode == "wall":
-            return self.host.wall.now()
+            wall = self.host.wall
+            return wall.now() if wall is not None else 0.0  # before the start barrier: time 0
         return self._now
 
     async def start(self) -> None:
@@ -170,6 +170,8 @@ class Participant:
                     f"(streams={list(self.streams)})"
                 )
         if self.host.mode == "wall":
+            if self.host.wall is None:
+                await self.host.join_start()
             await self._wall_sleep(t, wake_on)
             return
         self.wake, self.wake_on = t, wake_on
@@ -223,6 +225,7 @@ class Participant:
         t_send = self.now()
         pub.put(frame(self.pid, seq, t_send, payload))
         env = Envelope(self.pid, seq, t_send, bytes(payload))
+        self.host.store.sent(stream, env)  # kept for replay, should the put be lost
         # Every host of this run on this bus (their subscribers ignore this session's puts).
         for host in list(self.host.bus.local.get(("vclock-hosts", self.host.run), {}).values()):
             host._ingest(stream, env)
@@ -255,10 +258,14 @@ class Participant:
     async def leave(self) -> None:
         """Vanish as a crashed robot would: withdraw the token without a final report.
 
-        The coordinator sees the liveliness DELETE of an unfinished participant and treats it
-        as a death (its sent counts stay frozen at its last report). Used for scheduled crashes,
-        so that a crash in one process behaves like a SIGKILL of a worker.
+        The coordinator treats it as a death (its sent counts stay frozen at its last report),
+        as it would the liveliness DELETE of a killed process. A scheduled crash also says so in
+        a last report (flagged ``gone``), so that the coordinator need not wait out the grace
+        period a vanished token gets (an outage is not a death): the crash is noticed at once,
+        while the crashing participant is the one released, and deterministically.
         """
+        if self.host.mode == "virtual" and self.state != "done":
+            self.host._publish_report([self], gone=True)
         self.state = "done"
         for pub in self._pubs.values():
             pub.close()
@@ -274,302 +281,3 @@ class Participant:
     async def __aexit__(self, exc_type, exc, tb) -> bool:
         await self.finish()
         return exc_type is not None and issubclass(exc_type, MissionOver)
-
-
-# -- the host -------------------------------------------------------------------------------
-
-
-class ClockHost:
-    """The clock side of one process: its participants, its stream store, its protocol link.
-
-    One subscriber per stream family (``keys.stream_all``) per process feeds a store that
-    dispatches to the local participants; a process's own messages go straight into the store.
-
-    Args:
-        bus: this process's bus.
-        run: the run id (keys live under ``swarm/<run>/``).
-        mode: ``"virtual"`` (a VirtualCoordinator decides) or ``"wall"`` (WallClock).
-        speed, epoch: the WallClock's, in wall mode.
-        gate_timeout_s: how long a release may wait for announced messages before GateTimeout.
-        identity: who hosts these participants (a role name of ``swarm certs``, e.g.
-            ``agents-0``; default ``anon``): the first chunk of the host's clock keys.
-
-    Create it inside the running event loop. Several hosts may share one bus (e.g. the
-    simulator's and the robots' in one process); they hand each other messages directly.
-    """
-
-    def __init__(
-        self,
-        bus: Bus,
-        run: str,
-        mode: Literal["virtual", "wall"] = "virtual",
-        *,
-        speed: float = 1.0,
-        epoch: float | None = None,
-        gate_timeout_s: float = 5.0,
-        identity: str = "anon",
-    ) -> None:
-        if mode not in ("virtual", "wall"):
-            raise ValueError(f"'mode' must be 'virtual' or 'wall' (got {mode!r})")
-        self.bus = bus
-        self.run = keys.validate_run_id(run)
-        self.mode = mode
-        self.wall = WallClock(speed, epoch) if mode == "wall" else None
-        self.gate_timeout_s = gate_timeout_s
-        # "<identity>/<uuid>": the identity (a role such as "sim" or "agents-0") comes first so
-        # that the hub's access control can bind a host's report and control keys to it.
-        self.identity = keys.validate_chunk(identity, "identity")
-        self.id = f"{self.identity}/{uuid.uuid4().hex[:16]}"
-        self.participants: dict[int, Participant] = {}
-        self.stats = {"received": 0, "duplicates": 0, "malformed": 0, "releases": 0}
-        self.ended: asyncio.Future = asyncio.get_running_loop().create_future()
-        self.end_reason = ""
-        self.end_time: float | None = None
-        self._store: dict[tuple[str, int], dict[int, Envelope]] = {}
-        self._have: dict[tuple[str, int], int] = {}  # contiguous count from seq 0
-        self._subscribed: set[str] = set()
-        self._gate: tuple | None = None  # (participant, step, t, cut, timer)
-        self._coord_seen = False
-        self._closed = False
-        self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
-        bus.local.setdefault(("vclock-hosts", self.run), {})[self.id] = self
-        bus.subscribe_callback(keys.clock(run, "end"), self._on_end)
-        if mode == "virtual":
-            bus.subscribe_callback(keys.clock(run, "ctl", self.id), self._on_ctl)
-            bus.subscribe_callback(keys.clock(run, "ctl", "all"), self._on_ctl)
-            bus.watch_liveliness(keys.clock(run, "coord"), self._on_coord)
-        else:
-            bus.watch_liveliness(keys.alive_all(run), self._on_peer_liveliness)
-
-    def participant(
-        self, pid: int, priority: int = 0, streams: tuple[str, ...] | list[str] = ()
-    ) -> Participant:
-        """A new participant ``pid`` (>= -1; -1 is the simulator) subscribing to ``streams``.
-
-        ``priority`` orders participants due at the same time (lower first, then pid).
-        """
-        if isinstance(pid, bool) or not isinstance(pid, int) or pid < keys.SIM_ID:
-            raise ValueError(f"'pid' must be an int >= {keys.SIM_ID} (got {pid!r})")
-        if isinstance(priority, bool) or not isinstance(priority, int):
-            raise ValueError(f"'priority' must be an int (got {priority!r})")
-        if pid in self.participants:
-            raise ValueError(f"participant {pid} already exists in this host")
-        streams = tuple(streams)
-        for s in streams:
-            self._subscribe(s)
-        p = Participant(self, pid, priority, streams)
-        self.participants[pid] = p
-        return p
-
-    # -- stream store -----------------------------------------------------------------------
-
-    def _subscribe(self, stream: str) -> None:
-        if stream in self._subscribed:
-            return
-        self._subscribed.add(stream)
-        prefix_len = len(keys.stream_all(self.run, stream)) - 1
-
-        def on_sample(key: str, data: bytes) -> None:
-            env = unframe(data)
-            try:
-                chunk_sender = keys.parse_participant(key[prefix_len:])
-            except ValueError:
-                chunk_sender = None
-            if env is None or chunk_sender != env.sender:
-                self.stats["malformed"] += 1
-                return
-            self._ingest(stream, env)
-
-        self.bus.subscribe_callback(keys.stream_all(self.run, stream), on_sample, remote_only=True)
-
-    def _ingest(self, stream: str, env: Envelope) -> None:
-        if stream not in self._subscribed:
-            return
-        ks = (stream, env.sender)
-        box = self._store.setdefault(ks, {})
-        have = self._have.get(ks, 0)
-        if env.seq < have or env.seq in box:
-            self.stats["duplicates"] += 1
-            return
-        self.stats["received"] += 1
-        box[env.seq] = env
-        while have in box:
-            have += 1
-        self._have[ks] = have
-        if self.mode == "wall":
-            for p in self.participants.values():
-                if stream in p.streams and p.pid != env.sender and p.state != "done":
-                    p.inbox[stream].append(env)
-                    p._arrivals[stream] += 1
-                    p._arrived.set()
-        elif self._gate is not None:
-            self._try_gate()
-
-    # -- protocol ---------------------------------------------------------------------------
-
-    def _report(self, p: Participant) -> None:
-        self._publish_report([p])
-
-    def _publish_report(self, ps: list[Participant]) -> None:
-        if self._closed or not ps:
-            return
-        rows = [
-            [p.pid, p.step, p.wake, list(p.wake_on), dict(p.sent), p.state == "done", p.priority]
-            for p in ps
-        ]
-        coord = self.bus.local.get(("vclock-coord", self.run))
-        if coord is not None:  # same process: skip Zenoh, keep the message order
-            asyncio.get_running_loop().call_soon(coord._on_rows, self.id, rows)
-        else:
-            self._rep.put(msgpack.packb({"h": self.id, "r": rows}))
-
-    def _on_ctl(self, key: str, data: bytes) -> None:
-        try:
-            msg = msgpack.unpackb(data, strict_map_key=False)
-        except Exception:
-            log.error("clock host %s: malformed control message on %s", self.id, key)
-            return
-        self._on_ctl_msg(msg)
-
-    def _on_ctl_msg(self, msg: dict) -> None:
-        if self._closed:
-            return
-        if msg.get("sync"):
-            self._publish_report(
-                [p for p in self.participants.values() if p.state in ("blocked", "done")]
-            )
-            return
-        p = self.participants.get(msg["pid"])
-        if p is None:
-            return
-        step = msg["step"]
-        if step <= p.step or (self._gate is not None and self._gate[0] is p):
-            if step <= p.step and p.state in ("blocked", "done"):
-                self._report(p)  # our report may have been lost: repeat it
-            return
-        if p.state != "blocked":
-            log.warning("clock host: release of participant %d while %s", p.pid, p.state)
-            return
-        cut = msg["cut"]
-        # The participants the coordinator has declared dead so far: a deterministic view of
-        # deaths (a scheduled crash is noticed while the crashing participant is outstanding).
-        p.lost = frozenset(int(q) for q in msg.get("dead", ()))
-        timer = asyncio.get_running_loop().call_later(self.gate_timeout_s, self._gate_expired)
-        self._gate = (p, step, float(msg["t"]), cut, timer, time.monotonic())
-        self._try_gate()
-
-    def _missing(self, p: Participant, cut: dict) -> list[tuple[str, int, int]]:
-        missing = []
-        for s in p.streams:
-            for sender, n in cut.get(s, {}).items():
-                if sender != p.pid and self._have.get((s, sender), 0) < n:
-                    missing.append((s, sender, self._have.get((s, sender), 0)))
-        return missing
-
-    def _try_gate(self) -> None:
-        p, step, t, cut, timer, _ = self._gate
-        if self._missing(p, cut):
-            return
-        timer.cancel()
-        self._gate = None
-        for s in p.streams:
-            per_sender = cut.get(s, {})
-            batch: list[Envelope] = []
-            for sender in sorted(per_sender):
-                if sender == p.pid:
-                    continue
-                ks = (s, sender)
-                lo, hi = p.delivered.get(ks, 0), per_sender[sender]
-                if hi > lo:
-                    box = self._store[ks]
-                    batch.extend(box[q] for q in range(lo, hi))
-                    p.delivered[ks] = hi
-            if batch:
-                p.inbox[s].extend(batch)
-        p._now = max(p._now, t)
-        p.step = step
-        self.stats["releases"] += 1
-        if p._resume is not None and not p._resume.done():
-            p._resume.set_result(None)
-
-    def _gate_expired(self) -> None:
-        if self._gate is None:
-            return
-        p, _step, t, cut, _timer, t0 = self._gate
-        self._gate = None
-        missing = self._missing(p, cut)
-        desc = ", ".join(f"(stream {s!r}, sender {q}, seq {n})" for s, q, n in missing)
-        err = GateTimeout(
-            f"clock gate of participant {p.pid} at t={t:g} timed out after "
-            f"{time.monotonic() - t0:.1f} s waiting for {desc}"
-        )
-        log.error("%s", err)
-        p.state = "done"  # it cannot continue; let the mission go on without it
-        self._report(p)
-        if p._resume is not None and not p._resume.done():
-            p._resume.set_exception(err)
-
-    def _on_peer_liveliness(self, key: str, alive: bool) -> None:
-        if alive or self.ended.done():
-            return
-        try:
-            pid = keys.parse_participant(key.rsplit("/", 1)[-1])
-        except ValueError:
-            return
-        for p in self.participants.values():
-            if p.pid != pid:
-                p.lost = p.lost | {pid}
-
-    def _on_coord(self, key: str, alive: bool) -> None:
-        if alive:
-            self._coord_seen = True
-        elif self._coord_seen:
-            self._end(None, "coordinator lost")
-
-    def _on_end(self, key: str, data: bytes) -> None:
-        try:
-            msg = msgpack.unpackb(data)
-            t, reason = msg.get("t"), str(msg.get("reason", "end"))
-        except Exception:
-            t, reason = None, "end"
-        self._end(t, reason)
-
-    def _end(self, t: float | None, reason: str) -> None:
-        if self.ended.done():
-            return
-        self.end_reason, self.end_time = reason, t
-        self.ended.set_result(reason)
-        if self._gate is not None:
-            self._gate[4].cancel()
-            self._gate = None
-        for p in self.participants.values():
-            if p._resume is not None and not p._resume.done():
-                p._resume.set_exception(MissionOver(f"the mission is over ({reason})"))
-            p._arrived.set()
-
-    def end_mission(self, reason: str = "stopped") -> None:
-        """Announce the end to every host of the run (wall mode has no coordinator to do it)."""
-        t = self.wall.now() if self.wall is not None else None
-        self.bus.put(keys.clock(self.run, "end"), msgpack.packb({"t": t, "reason": reason}))
-        self._end(t, reason)
-
-    async def wait_end(self) -> str:
-        """Wait for the end of the mission; returns its reason."""
-        return await asyncio.shield(self.ended)
-
-    async def close(self) -> None:
-        """Withdraw this host's participants (their tokens go). Call after the mission end.
-
-        Closing before the end makes the coordinator treat unfinished participants as dead.
-        """
-        if self._closed:
-            return
-        self._closed = True
-        self.bus.local.get(("vclock-hosts", self.run), {}).pop(self.id, None)
-        self._end(None, "host closed")
-        for p in self.participants.values():
-            for pub in p._pubs.values():
-                pub.close()
-            if p._token is not None:
-                p._token.close()
-                p._token = None

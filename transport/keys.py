@@ -19,6 +19,7 @@ swarm/<run>/ctl/shutdown             the runner tells worker processes to close
 swarm/<run>/alive/<participant>      liveliness tokens
 swarm/<run>/robot/<robot>/knowledge  queryable: the robot's model on a grid
 swarm/<run>/robot/<robot>/report     queryable: the robot's counters and logs (end of mission)
+swarm/<run>/replay/<stream>/<sender> queryable: a sender's recent frames (refetched after loss)
 ```
 """
 
@@ -42,6 +43,7 @@ __all__ = [
     "parse_participant",
     "parse_stream_key",
     "participant_name",
+    "replay",
     "report",
     "root",
     "stream",
@@ -121,6 +123,11 @@ def parse_stream_key(key: str) -> tuple[str, str, int] | None:
         return parts[1], stream, parse_participant(parts[-1])
     except ValueError:
         return None
+
+
+def replay(run: str, stream: str, sender: int) -> str:
+    """Queryable of a sender's recent frames on a counted stream (refetch after an outage)."""
+    return f"{root(run)}/replay/{stream}/{participant_name(sender)}"
 
 
 def field(run: str) -> str:

@@ -24,12 +24,14 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import msgpack
 
 from transport import keys
 from transport.bus import Bus
+from transport.presence import DEFAULT_GRACE_S, Presence, participant_of
 
 __all__ = ["Release", "Schedule", "VirtualCoordinator"]
 
@@ -74,7 +76,9 @@ class Schedule:
         self.totals: dict[str, int] = {}
         self.events = 0
 
-    def on_report(self, host: str, pid: int, step: int, wake: float, wake_on, sent, done, prio):
+    def on_report(
+        self, host: str, pid: int, step: int, wake: float, wake_on, sent, done, prio, gone=False
+    ):
         s = self.p.get(pid)
         if s is None or s.dead or step < s.step:
             return  # not rostered, dead (frozen), or stale
@@ -85,6 +89,11 @@ class Schedule:
             if n > old:
                 s.sent[stream] = n
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
+        if gone:  # it left (a scheduled crash): dead, its counts frozen at this report
+            s.dead, s.alive = True, False
+            if self.outstanding == pid:
+                self.outstanding = None
+            return
         s.done = s.done or bool(done)
         if self.outstanding == pid and (s.step >= s.released or s.done):
             self.outstanding = None  # answered (or gave up: a failed gate reports it done)
@@ -104,6 +113,10 @@ class Schedule:
         if not self.started:
             self.started = all((s.alive and s.step >= 0) or s.dead for s in self.p.values())
         return self.started
+
+    def missing(self) -> list[int]:
+        """Rostered participants that have not joined yet (no token, or no first report)."""
+        return sorted(p for p, s in self.p.items() if not s.dead and not (s.alive and s.step >= 0))
 
     def _due(self, pid: int, s: _State) -> tuple[float, int, int]:
         for stream in s.wake_on:
@@ -153,13 +166,25 @@ class VirtualCoordinator:
         roster: the participant ids to wait for; others are ignored (no late joiners).
         resend_s: after this long without progress, repeat the last release / ask for reports.
         record: keep the release trace ``[(t, pid), ...]`` in :attr:`log`.
+        grace_s: how long a participant's token may be gone before it is dead
+            (``transport.presence``): a hub restart makes tokens vanish and come back.
+        on_death: called with ``(pid, virtual time)`` when a participant is declared dead
+            (its token gone past the grace period, or its own "gone" report).
 
     Attributes:
         ended: a future resolved with the stats dict when the mission ends.
     """
 
     def __init__(
-        self, bus: Bus, run: str, roster: set[int], *, resend_s: float = 0.5, record: bool = False
+        self,
+        bus: Bus,
+        run: str,
+        roster: set[int],
+        *,
+        resend_s: float = 0.5,
+        record: bool = False,
+        grace_s: float = DEFAULT_GRACE_S,
+        on_death: Callable[[int, float], None] | None = None,
     ) -> None:
         self.bus = bus
         self.run_id = keys.validate_run_id(run)
@@ -174,6 +199,8 @@ class VirtualCoordinator:
         self._t_start: float | None = None
         self._running = False
         self._rep_prefix = keys.clock(self.run_id, "rep", "")
+        self.grace_s = grace_s
+        self._on_death = on_death
         self.malformed = 0  # control messages refused (bad encoding, a host naming another)
 
     async def run(self) -> dict:
@@ -189,7 +216,14 @@ class VirtualCoordinator:
             self._all,
             self._end_pub,
             bus.subscribe_callback(keys.clock(run, "rep", "**"), self._on_report),
-            bus.watch_liveliness(keys.alive_all(run), self._on_alive),
+            Presence(
+                bus,
+                keys.alive_all(run),
+                grace_s=self.grace_s,
+                on_back=lambda k: self._on_alive(k, True),
+                on_gone=lambda k: self._on_alive(k, False),
+                on_outage=self._on_outage,
+            ),
         ]
         self._token = bus.declare_token(keys.clock(run, "coord"))
         bus.local[("vclock-coord", run)] = self
@@ -216,6 +250,21 @@ class VirtualCoordinator:
     def now(self) -> float:
         """The mission's virtual time: that of the latest release."""
         return self.schedule.t
+
+    async def wait_started(self, timeout_s: float) -> None:
+        """Wait until every rostered participant has joined.
+
+        Raises:
+            TimeoutError: not all joined within ``timeout_s``; the message names who is missing.
+        """
+        deadline = time.monotonic() + timeout_s
+        while not self.schedule.ready():
+            if self.ended.done():
+                return
+            if time.monotonic() > deadline:
+                who = ", ".join(keys.participant_name(p) for p in self.schedule.missing())
+                raise TimeoutError(f"participant(s) {who} did not join within {timeout_s:g} s")
+            await asyncio.sleep(0.05)
 
     def stop(self, reason: str = "stopped") -> None:
         """End the mission now."""
@@ -253,23 +302,41 @@ class VirtualCoordinator:
         if self.ended.done():
             return
         for row in rows:
+            pid = row[0] if isinstance(row, list) and row else None
+            was_dead = pid in self.schedule.p and self.schedule.p[pid].dead
             try:
                 self.schedule.on_report(host, *row)
             except Exception:
-                log.exception("coordinator: malformed report row %r from host %s", row, host)
+                self.malformed += 1
+                log.warning("coordinator: malformed report row %r from host %s", row, host)
+                continue
+            if not was_dead and pid in self.schedule.p and self.schedule.p[pid].dead:
+                self._died(pid)
         self._advance()
 
     def _on_alive(self, key: str, alive: bool) -> None:
         if self.ended.done():
             return  # DELETEs after the end are normal exits
-        try:
-            pid = keys.parse_participant(key.rsplit("/", 1)[-1])
-        except ValueError:
+        pid = participant_of(key)
+        if pid is None:
             return
-        if not alive and pid in self.schedule.p and not self.schedule.p[pid].done:
+        st = self.schedule.p.get(pid)
+        if not alive and st is not None and not st.done and not st.dead:
             log.warning("coordinator: participant %d is gone (liveliness token lost)", pid)
-        self.schedule.on_alive(pid, alive)
+            self.schedule.on_alive(pid, alive)
+            self._died(pid)
+        else:
+            self.schedule.on_alive(pid, alive)
         self._advance()
+
+    def _died(self, pid: int) -> None:
+        if self._on_death is not None:
+            self._on_death(pid, self.schedule.t)
+
+    def _on_outage(self, key: str) -> None:
+        pid = participant_of(key)
+        if not self.ended.done() and pid in self.schedule.p and not self.schedule.p[pid].done:
+            log.info("coordinator: participant %s's token went; waiting %g s", pid, self.grace_s)
 
     def _advance(self) -> None:
         if self.ended.done():

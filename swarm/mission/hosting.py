@@ -6,16 +6,19 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 from typing import Any
 
 from agents.blas import pin_one_blas_thread
 from agents.brain.policy import Policy
 from agents.policies import make_policy
 from agents.robot import ROBOT_STREAMS, Robot
+from swarm.errors import PartLost
 from swarm.mission.spec import MissionSpec, robot_config
 from transport import keys
 from transport.bus import Bus, BusConfig
-from transport.clock import ClockHost
+from transport.clock_host import ClockHost
+from transport.presence import DEFAULT_GRACE_S, Presence
 
 __all__ = ["build_robots", "host_robots", "robot_policy", "worker_main"]
 
@@ -23,6 +26,8 @@ log = logging.getLogger(__name__)
 
 SHUTDOWN_WAIT_S = 600.0
 """How long a robot host stays up after its robots finish, waiting for the runner's shutdown."""
+PARENT_POLL_S = 0.5
+"""How often a worker checks that the runner that spawned it is still there."""
 
 
 def robot_policy(spec: MissionSpec, robot: int) -> Policy:
@@ -56,34 +61,112 @@ def build_robots(bus: Bus, host: ClockHost, spec: MissionSpec, ids: list[int]) -
     return robots
 
 
-async def host_robots(bus: Bus, spec: MissionSpec, ids: list[int]) -> None:
-    """Host robots ``ids`` on ``bus`` until the runner's shutdown (workers, ``swarm agents``)."""
-    host = ClockHost(bus, spec.run, spec.clock, speed=spec.speed)
-    shutdown = asyncio.get_running_loop().create_future()
+async def host_robots(
+    bus: Bus,
+    spec: MissionSpec,
+    ids: list[int],
+    *,
+    identity: str = "anon",
+    grace_s: float = DEFAULT_GRACE_S,
+) -> None:
+    """Host robots ``ids`` on ``bus`` until the runner's shutdown (workers, ``swarm agents``).
+
+    After the robots finish, the host stays up so the runner can ask them for their knowledge
+    and reports, until the runner says shutdown - or until the simulator's side (the runner,
+    the coordinator) is gone past the grace period: then it stops at once.
+
+    Raises:
+        PartLost: the coordinator or the simulator's side went away before the mission's
+            normal end (the caller exits non-zero).
+    """
+    roster = frozenset({keys.SIM_ID, *range(spec.scenario.robots.count)})
+    host = ClockHost(
+        bus, spec.run, spec.clock, speed=spec.speed, identity=identity, roster=roster,
+        grace_s=grace_s, barrier=spec.clock == "wall",
+    )  # fmt: skip
+    loop = asyncio.get_running_loop()
+    shutdown = loop.create_future()
+    runner_gone = loop.create_future()
     bus.subscribe_callback(
         keys.control(spec.run, "shutdown"),
         lambda _k, _d: shutdown.done() or shutdown.set_result(None),
     )
+    watch = Presence(
+        bus,
+        keys.alive(spec.run, keys.SIM_ID),
+        grace_s=grace_s,
+        on_gone=lambda _k: runner_gone.done() or runner_gone.set_result(None),
+    )
     robots = build_robots(bus, host, spec, ids)
     tasks = [asyncio.ensure_future(r.run()) for r in robots]
-    await asyncio.gather(*tasks, return_exceptions=True)
-    for t in tasks:
-        if t.exception() is not None:
-            log.error("robot task failed: %r", t.exception())
-    # Stay up so the runner can query knowledge and reports, until it says shutdown.
-    with contextlib.suppress(TimeoutError):
-        await asyncio.wait_for(shutdown, timeout=SHUTDOWN_WAIT_S)
-    await host.close()
+    try:
+        await asyncio.wait(
+            [asyncio.gather(*tasks, return_exceptions=True), runner_gone],
+            return_when=asyncio.FIRST_COMPLETED,
+        )
+        for t in tasks:
+            if t.done() and t.exception() is not None:
+                log.error("robot task failed: %r", t.exception())
+        lost = host.end_reason == "coordinator lost" or (
+            runner_gone.done() and not host.ended.done()
+        )
+        if not lost:
+            # Stay up so the runner can query knowledge and reports, until it says shutdown.
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(
+                    asyncio.wait([shutdown, runner_gone], return_when=asyncio.FIRST_COMPLETED),
+                    timeout=SHUTDOWN_WAIT_S,
+                )
+    finally:
+        for t in tasks:
+            t.cancel()
+        watch.close()
+        await host.close()
+    if lost:
+        raise PartLost(
+            f"run {spec.run}: the simulator's side (coordinator, runner) went away before the "
+            f"mission ended; robots {ids[0]}..{ids[-1]} stopped"
+        )
 
 
-def worker_main(connect: list[str], spec_json: dict[str, Any], ids: list[int]) -> None:
-    """Entry point of a spawned worker process hosting a share of the robots."""
+def worker_main(
+    connect: list[str],
+    spec_json: dict[str, Any],
+    ids: list[int],
+    identity: str = "anon",
+    grace_s: float = DEFAULT_GRACE_S,
+) -> None:
+    """Entry point of a spawned worker process hosting a share of the robots.
+
+    Exits (status 3) as soon as its parent, the runner, is gone: a worker never outlives the
+    mission it belongs to, even when the runner was SIGKILLed.
+    """
     logging.basicConfig(level=logging.WARNING)
     pin_one_blas_thread()
     spec = MissionSpec.from_json(spec_json)
+    parent = os.getppid()
 
-    async def main() -> None:
+    async def orphaned() -> None:
+        while os.getppid() == parent:
+            await asyncio.sleep(PARENT_POLL_S)
+
+    async def main() -> int:
         async with await Bus.open(BusConfig.client(connect)) as bus:
-            await host_robots(bus, spec, ids)
+            work = asyncio.ensure_future(
+                host_robots(bus, spec, ids, identity=identity, grace_s=grace_s)
+            )
+            watch = asyncio.ensure_future(orphaned())
+            await asyncio.wait([work, watch], return_when=asyncio.FIRST_COMPLETED)
+            if watch.done():
+                log.error("worker %s: the runner (pid %d) is gone; exiting", identity, parent)
+                work.cancel()
+                return 3
+            watch.cancel()
+            try:
+                work.result()
+            except PartLost as exc:
+                log.error("%s", exc)
+                return 1
+            return 0
 
-    asyncio.run(main())
+    raise SystemExit(asyncio.run(main()))

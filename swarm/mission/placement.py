@@ -24,7 +24,8 @@ from typing import Any
 
 from swarm.mission.spec import MissionSpec
 from transport.bus import Bus, BusConfig
-from transport.clock import ClockHost
+from transport.clock_host import ClockHost
+from transport.presence import DEFAULT_GRACE_S
 
 __all__ = [
     "External",
@@ -64,6 +65,9 @@ class Placement(ABC):
     """
 
     name: str = "placement"
+    grace_s: float = DEFAULT_GRACE_S
+    """How long a part's liveliness token may be gone before it counts as dead: long enough to
+    ride out a hub restart where a separate hub can restart; short where it cannot."""
 
     @property
     def processes(self) -> int:
@@ -86,6 +90,10 @@ class Placement(ABC):
     async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
         """Start the robots (or let them join): ``bus`` and ``host`` are the runner's."""
 
+    def failed(self) -> str | None:
+        """Why the robots cannot join any more (a worker that exited), or None."""
+        return None
+
     async def join(self) -> None:  # noqa: B027 - optional hook
         """Wait for robots hosted by this process to finish after the end (re-raising a crash)."""
 
@@ -97,6 +105,7 @@ class InProcess(Placement):
     """Every robot an asyncio task of the runner's process, on its embedded session."""
 
     name = "in-process"
+    grace_s = 0.0  # one process, no network: a token only goes with its robot
 
     def __init__(self) -> None:
         self._tasks: list[asyncio.Future] = []
@@ -125,6 +134,7 @@ class SpawnedWorkers(Placement):
     """``processes`` spawned workers on a loopback hub, each hosting contiguous robot ids."""
 
     name = "spawned-workers"
+    grace_s = 2.0  # the hub is the runner's own session: no restart to ride out, only deaths
 
     def __init__(self, processes: int) -> None:
         if processes < 1:
@@ -151,11 +161,20 @@ class SpawnedWorkers(Placement):
         pin_one_blas_thread()  # the workers inherit the environment it sets
         ctx = mp.get_context("spawn")
         for ids in split_robots(spec.scenario.robots.count, self._processes):
+            role = f"agents-{len(self._procs)}"
             proc = ctx.Process(
-                target=worker_main, args=(bus.locators, spec.to_json(), ids), daemon=True
+                target=worker_main,
+                args=(bus.locators, spec.to_json(), ids, role, self.grace_s),
+                daemon=True,
             )
             proc.start()
             self._procs.append(proc)
+
+    def failed(self) -> str | None:
+        dead = [(i, p.exitcode) for i, p in enumerate(self._procs) if p.exitcode is not None]
+        if not dead:
+            return None
+        return ", ".join(f"worker {i} exited with status {code}" for i, code in dead)
 
     async def close(self) -> None:
         for proc in self._procs:

@@ -11,7 +11,6 @@ does not depend on where the robots run.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 from collections.abc import Callable
@@ -20,12 +19,15 @@ from typing import Any
 
 from agents.blas import pin_one_blas_thread
 from scenarios.simulator import SIM_STREAMS, Simulator
+from swarm.errors import PartLost
 from swarm.mission.placement import Placement, placement_for
 from swarm.mission.spec import MissionSpec
 from transport import keys
+from transport.barrier import StartBarrier
 from transport.bus import Bus, BusConfig
-from transport.clock import ClockHost
+from transport.clock_host import ClockHost
 from transport.messages import KnowledgeReply, MissionEnd
+from transport.presence import Presence, participant_of
 from transport.vclock import VirtualCoordinator
 
 __all__ = [
@@ -45,6 +47,9 @@ StartFn = Callable[[str, list[str]], None]
 
 SIM_END_WAIT_S = 30.0
 """How long the simulator may take to finish once the coordinator has ended the mission."""
+COLLECT_TRIES = 4
+COLLECT_RETRY_S = 1.0
+"""A robot that does not answer at the end is asked again, this often and this far apart."""
 
 
 @dataclass
@@ -64,6 +69,12 @@ class MissionOutcome:
     placement: str = "in-process"
     processes: int = 0
     endpoints: list[str] = field(default_factory=list)
+    outages: list[dict[str, float]] = field(default_factory=list)
+
+    @property
+    def status(self) -> str:
+        """``complete`` when the referee ended the mission, else ``aborted``."""
+        return "complete" if self.end is not None else "aborted"
 
 
 async def run_mission(
@@ -73,6 +84,7 @@ async def run_mission(
     *,
     bus_config: BusConfig | None = None,
     timeout_s: float = 3600.0,
+    join_timeout_s: float = 120.0,
     on_start: StartFn | None = None,
 ) -> MissionOutcome:
     """Run one mission and return its outcome.
@@ -84,22 +96,28 @@ async def run_mission(
         progress: called now and then with (virtual time, counters) for a progress bar.
         bus_config: override the bus (tests, ``swarm sim``); default: the placement's.
         timeout_s: wall-time limit for the whole mission.
+        join_timeout_s: how long every robot may take to join before the start fails.
         on_start: called with the run id and the bus's endpoints once the bus is open.
+
+    Raises:
+        PartLost: a robot never joined (naming it), a worker died before its robots joined, or
+            the mission did not end within ``timeout_s``.
+        HubUnreachable: the bus could not connect.
     """
     t_wall0 = time.perf_counter()
     where = placement_for(placement) if isinstance(placement, int) else placement
     s = spec.scenario
     n = s.robots.count
+    roster = frozenset({keys.SIM_ID, *range(n)})
     async with await Bus.open(bus_config or where.bus_config()) as bus:
         endpoints = list(bus.locators or bus.config.connect)
         if on_start is not None:
             on_start(spec.run, endpoints)
-        host = ClockHost(bus, spec.run, spec.clock, speed=spec.speed)
-        coord = (
-            VirtualCoordinator(bus, spec.run, {keys.SIM_ID, *range(n)})
-            if spec.clock == "virtual"
-            else None
-        )
+        wall = spec.clock == "wall"
+        host = ClockHost(
+            bus, spec.run, spec.clock, speed=spec.speed, identity="sim", roster=roster,
+            grace_s=where.grace_s, barrier=wall,
+        )  # fmt: skip
         sim = Simulator(
             s,
             spec.run,
@@ -108,41 +126,63 @@ async def run_mission(
             crashes=spec.faults.crash_times(),
             snapshot_times=spec.snapshot_times,
         )
-        sim.serve()
         lost: dict[int, float] = {}
 
-        def on_alive(key: str, alive: bool) -> None:
-            with contextlib.suppress(ValueError):
-                pid = keys.parse_participant(key.rsplit("/", 1)[-1])
-                if not alive and pid >= 0 and sim.end is None:
-                    # The mission's time now: the coordinator's (the referee's own clock stands
-                    # at its last wake-up, possibly long before).
-                    now = coord.now if coord is not None else sim.p.now()
-                    lost.setdefault(pid, now)
-                    sim.robot_lost(pid, now)
+        def robot_died(pid: int, t: float) -> None:
+            # Robots only: a lost simulator is the mission's end, not a lost robot.
+            if pid >= 0 and sim.end is None:
+                lost.setdefault(pid, t)
+                sim.robot_lost(pid, t)
 
-        bus.watch_liveliness(keys.alive_all(spec.run), on_alive)
+        coord = (
+            None
+            if wall
+            else VirtualCoordinator(
+                bus, spec.run, set(roster), grace_s=where.grace_s, on_death=robot_died
+            )
+        )
+        barrier = StartBarrier(bus, spec.run, roster, spec.speed) if wall else None
+        deaths = (
+            Presence(
+                bus,
+                keys.alive_all(spec.run),
+                grace_s=where.grace_s,
+                on_gone=lambda k: robot_died(_pid_or_sim(k), sim.p.now()),
+            )
+            if wall
+            else None
+        )
+        sim.serve()
+        outages = OutageLog(bus, lambda: coord.now if coord is not None else sim.p.now())
+        coord_stats: dict[str, Any] = {}
+        reports: dict[int, Any] = {}
+        knowledge: dict[int, KnowledgeReply] = {}
         try:
             await where.start(bus, host, spec)
-            started = time.perf_counter()
-            coord_stats = await _run_until_end(sim, host, coord, timeout_s, progress, where)
+            run = _Run(sim, host, coord, barrier, where)
+            coord_stats, started = await run.until_end(timeout_s, join_timeout_s, progress)
             gone = set(coord_stats.get("dead", [])) | set(lost)
             alive_ids = [i for i in range(n) if i not in gone]
             reports, knowledge = await _collect(sim, where.groups(alive_ids, n))
+        finally:
+            outages.close()
             bus.put(keys.control(spec.run, "shutdown"), b"1")
             await host.close()
             if coord is not None:
                 await coord.close()
-        finally:
+            if barrier is not None:
+                barrier.close()
+            if deaths is not None:
+                deaths.close()
             await where.close()
-    dead = sorted(set(coord_stats.get("dead", [])) | set(lost) | (set(range(n)) - set(reports)))
+    dead = set(coord_stats.get("dead", [])) | set(lost) | (set(range(n)) - set(reports))
     return MissionOutcome(
         spec=spec,
         end=sim.end,
         simulator=sim,
         reports=reports,
         knowledge=knowledge,
-        lost_robots=dead,
+        lost_robots=sorted(p for p in dead if p >= 0),
         coordinator=coord_stats,
         wall_time_s=time.perf_counter() - t_wall0,
         startup_s=started - t_wall0,
@@ -150,35 +190,136 @@ async def run_mission(
         placement=where.name,
         processes=where.processes,
         endpoints=endpoints,
+        outages=outages.intervals,
     )
 
 
-async def _run_until_end(
-    sim: Simulator,
-    host: ClockHost,
-    coord: VirtualCoordinator | None,
-    timeout_s: float,
-    progress: ProgressFn | None,
-    where: Placement,
-) -> dict[str, Any]:
-    """Run the coordinator and the referee until the mission ends; the coordinator's stats."""
-    coord_task = asyncio.ensure_future(coord.run()) if coord is not None else None
-    sim_task = asyncio.ensure_future(sim.run())
-    ticker = asyncio.ensure_future(_progress(progress, sim, coord)) if progress else None
-    stats: dict[str, Any] = {}
-    try:
-        if coord_task is not None:
-            stats = await asyncio.wait_for(coord_task, timeout_s)
-            await asyncio.wait_for(sim_task, SIM_END_WAIT_S)
-        else:
-            await asyncio.wait_for(sim_task, timeout_s)
-            await asyncio.sleep(0.2)  # let wall-clock robots see the MissionEnd
-            host.end_mission("ended")
-        await where.join()
-    finally:
-        if ticker is not None:
-            ticker.cancel()
-    return stats
+def _pid_or_sim(key: str) -> int:
+    pid = participant_of(key)
+    return keys.SIM_ID if pid is None else pid
+
+
+class _Run:
+    """The coordinator (or the wall clock's start barrier) and the referee, from the robots'
+    joining to the mission's end."""
+
+    def __init__(
+        self,
+        sim: Simulator,
+        host: ClockHost,
+        coord: VirtualCoordinator | None,
+        barrier: StartBarrier | None,
+        where: Placement,
+    ) -> None:
+        self.sim, self.host, self.coord, self.barrier, self.where = sim, host, coord, barrier, where
+
+    async def until_end(
+        self, timeout_s: float, join_timeout_s: float, progress: ProgressFn | None
+    ) -> tuple[dict[str, Any], float]:
+        """Run until the end; ``(the coordinator's stats, when everyone had joined)``.
+
+        Raises:
+            PartLost: a robot never joined (or its worker died first), or the mission did not
+                end within ``timeout_s``.
+        """
+        coord, sim = self.coord, self.sim
+        coord_task = asyncio.ensure_future(coord.run()) if coord is not None else None
+        sim_task = asyncio.ensure_future(sim.run())
+        ticker = asyncio.ensure_future(_progress(progress, sim, coord)) if progress else None
+        try:
+            await self._joined(join_timeout_s)
+            started = time.perf_counter()
+            stats: dict[str, Any] = {}
+            try:
+                if coord_task is not None:
+                    stats = await asyncio.wait_for(coord_task, timeout_s)
+                    await asyncio.wait_for(sim_task, SIM_END_WAIT_S)
+                else:
+                    await asyncio.wait_for(sim_task, timeout_s)
+                    await asyncio.sleep(0.2)  # let wall-clock robots see the MissionEnd
+                    self.host.end_mission("ended")
+            except TimeoutError:
+                raise PartLost(
+                    f"run {sim.run_id}: the mission did not end within {timeout_s:g} s of wall time"
+                ) from None
+            await self.where.join()
+            return stats, started
+        except BaseException:
+            for task in (coord_task, sim_task):
+                if task is not None:
+                    task.cancel()
+            if coord is not None:
+                coord.stop("aborted")
+            else:
+                self.host.end_mission("aborted")
+            raise
+        finally:
+            if ticker is not None:
+                ticker.cancel()
+
+    async def _joined(self, timeout_s: float) -> None:
+        """Wait until every robot has joined, failing fast if the placement cannot deliver."""
+        waiting = asyncio.ensure_future(
+            self.coord.wait_started(timeout_s)
+            if self.coord is not None
+            else self.barrier.open(timeout_s)
+        )
+        try:
+            while not waiting.done():
+                failed = self.where.failed()
+                if failed:
+                    missing = (
+                        self.coord.schedule.missing()
+                        if self.coord is not None
+                        else self.barrier.missing()
+                    )
+                    who = ", ".join(keys.participant_name(p) for p in missing) or "none"
+                    raise PartLost(f"{failed} before its robots joined (missing: {who})")
+                await asyncio.wait([waiting], timeout=0.2)
+            waiting.result()
+        except TimeoutError as exc:
+            raise PartLost(f"the mission could not start: {exc}") from None
+        finally:
+            waiting.cancel()
+
+
+class OutageLog:
+    """The intervals in which this process's session lost its hub (a restart, a cut link).
+
+    Polled every ``POLL_S``; each interval is ``{"t_s": mission time at its start,
+    "wall_s": how long it lasted}`` (an outage still going at the end is closed then).
+    """
+
+    POLL_S = 0.1
+
+    def __init__(self, bus: Bus, now: Callable[[], float]) -> None:
+        self.intervals: list[dict[str, float]] = []
+        self._bus, self._now = bus, now
+        self._task = asyncio.ensure_future(self._watch())
+
+    async def _watch(self) -> None:
+        down: tuple[float, float] | None = None
+        try:
+            while True:
+                up = self._bus.connected()
+                if not up and down is None:
+                    down = (float(self._now()), time.perf_counter())
+                    log.warning("the hub is unreachable (mission time %.1f s)", down[0])
+                elif up and down is not None:
+                    self._close(down)
+                    log.warning("the hub is back after %.1f s", self.intervals[-1]["wall_s"])
+                    down = None
+                await asyncio.sleep(self.POLL_S)
+        except asyncio.CancelledError:
+            if down is not None:
+                self._close(down)
+            raise
+
+    def _close(self, down: tuple[float, float]) -> None:
+        self.intervals.append({"t_s": down[0], "wall_s": time.perf_counter() - down[1]})
+
+    def close(self) -> None:
+        self._task.cancel()
 
 
 async def _collect(
@@ -187,17 +328,27 @@ async def _collect(
     """Every live robot's report and knowledge, one robot at a time per hosting process.
 
     A robot answers on its process's event loop (a 100x100 GP prediction, ~0.2 s), so asking
-    100 robots of one process at once made the last ones miss the query timeout.
+    100 robots of one process at once made the last ones miss the query timeout. A robot that
+    does not answer is asked again (an outage may be under way), ``COLLECT_TRIES`` times.
     """
     reports: dict[int, Any] = {}
     knowledge: dict[int, KnowledgeReply] = {}
 
+    async def ask(query: Callable[[int], Any], i: int) -> Any:
+        for attempt in range(COLLECT_TRIES):
+            out = await query(i)
+            if out is not None:
+                return out
+            if attempt + 1 < COLLECT_TRIES:
+                await asyncio.sleep(COLLECT_RETRY_S)
+        return None
+
     async def collect(ids: list[int]) -> None:
         for i in ids:
-            rep = await sim.query_report(i)
+            rep = await ask(sim.query_report, i)
             if rep is not None:
                 reports[i] = rep
-            k = await sim.query_knowledge(i)
+            k = await ask(sim.query_knowledge, i)
             if k is not None:
                 knowledge[i] = k
 

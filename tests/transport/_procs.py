@@ -75,7 +75,7 @@ async def sleeper(
 def clock_child(locator: str, run: str, pids, seed: int, n: int, q, stall_at=None) -> None:
     """A worker process: one client bus, one host, participants ``pids``; sends back takes."""
     from transport.bus import Bus, BusConfig
-    from transport.clock import ClockHost
+    from transport.clock_host import ClockHost
 
     async def main() -> None:
         async with await Bus.open(BusConfig.client([locator])) as bus:
@@ -168,7 +168,7 @@ async def leg_robot(host, pid: int, seed: int, n: int) -> None:
 
 def leg_child(locator: str, run: str, pids, seed: int, n: int) -> None:
     from transport.bus import Bus, BusConfig
-    from transport.clock import ClockHost
+    from transport.clock_host import ClockHost
 
     async def main() -> None:
         async with await Bus.open(BusConfig.client([locator])) as bus:

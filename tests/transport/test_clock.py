@@ -14,7 +14,8 @@ from tests.transport import _procs
 from tests.transport._procs import SPAWN, get_msg, reference, sleeper
 from transport import keys
 from transport.bus import Bus, BusConfig
-from transport.clock import ClockHost, Envelope, MissionOver, WallClock, frame, unframe
+from transport.clock import Envelope, MissionOver, WallClock, frame, unframe
+from transport.clock_host import ClockHost
 from transport.errors import ClockError
 from transport.vclock import Schedule, VirtualCoordinator
 

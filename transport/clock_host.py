@@ -1,0 +1,384 @@
+"""The clock side of one process: :class:`ClockHost` - its participants, its frame store, and
+its link to the coordinator (virtual mode) or to the start barrier and its peers (wall mode).
+
+See :mod:`transport.clock` for the participants it hands out, ``docs/transport.md`` for the
+protocol.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+import uuid
+from typing import Literal
+
+import msgpack
+
+from transport import keys
+from transport.bus import Bus
+from transport.clock import Participant, WallClock
+from transport.errors import GateTimeout, MissionOver
+from transport.framing import Envelope
+from transport.presence import DEFAULT_GRACE_S, Presence, participant_of
+from transport.store import StreamStore
+
+__all__ = ["REFETCH_AFTER_S", "REFETCH_EVERY_S", "ClockHost"]
+
+log = logging.getLogger(__name__)
+
+REFETCH_AFTER_S = 0.3
+"""A frame a release promised that is still missing this long after it was due is refetched."""
+REFETCH_EVERY_S = 1.0
+
+
+# -- the host -------------------------------------------------------------------------------
+
+
+class ClockHost:
+    """The clock side of one process: its participants, its stream store, its protocol link.
+
+    One subscriber per stream family (``keys.stream_all``) per process feeds a store that
+    dispatches to the local participants; a process's own messages go straight into the store.
+
+    Args:
+        bus: this process's bus.
+        run: the run id (keys live under ``swarm/<run>/``).
+        mode: ``"virtual"`` (a VirtualCoordinator decides) or ``"wall"`` (WallClock).
+        speed, epoch: the WallClock's, in wall mode.
+        gate_timeout_s: how long a release may wait for announced messages before GateTimeout.
+        identity: who hosts these participants (a role name of ``swarm certs``, e.g.
+            ``agents-0``; default ``anon``): the first chunk of the host's clock keys.
+        roster: the mission's participant ids; frames from others are refused (None: any).
+        grace_s: how long the coordinator's token (virtual) or a peer's (wall) may be gone
+            before it counts as lost (``transport.presence``): a hub restart is an outage.
+        barrier: wall mode only: take the mission's epoch from the start barrier
+            (``transport.barrier``) at the first ``sleep_until`` instead of from ``epoch``.
+
+    A release whose announced frames are missing for more than ``REFETCH_AFTER_S`` asks their
+    senders again (``transport.store``): frames lost in an outage are fetched, not waited for.
+
+    Create it inside the running event loop. Several hosts may share one bus (e.g. the
+    simulator's and the robots' in one process); they hand each other messages directly.
+    """
+
+    def __init__(
+        self,
+        bus: Bus,
+        run: str,
+        mode: Literal["virtual", "wall"] = "virtual",
+        *,
+        speed: float = 1.0,
+        epoch: float | None = None,
+        gate_timeout_s: float = 60.0,
+        identity: str = "anon",
+        roster: frozenset[int] | set[int] | None = None,
+        grace_s: float = DEFAULT_GRACE_S,
+        barrier: bool = False,
+    ) -> None:
+        if mode not in ("virtual", "wall"):
+            raise ValueError(f"'mode' must be 'virtual' or 'wall' (got {mode!r})")
+        self.bus = bus
+        self.run = keys.validate_run_id(run)
+        self.mode = mode
+        self.speed = speed
+        self.wall = WallClock(speed, epoch) if mode == "wall" and not barrier else None
+        self.offset_s: float | None = None  # to the coordinator's clock, once measured
+        self._joining: asyncio.Task | None = None
+        self.gate_timeout_s = gate_timeout_s
+        # "<identity>/<uuid>": the identity (a role such as "sim" or "agents-0") comes first so
+        # that the hub's access control can bind a host's report and control keys to it.
+        self.identity = keys.validate_chunk(identity, "identity")
+        self.id = f"{self.identity}/{uuid.uuid4().hex[:16]}"
+        self.participants: dict[int, Participant] = {}
+        self.store = StreamStore(bus, self.run, frozenset(roster) if roster is not None else None)
+        self.stats = self.store.stats
+        self.stats["releases"] = 0
+        self.ended: asyncio.Future = asyncio.get_running_loop().create_future()
+        self.end_reason = ""
+        self.end_time: float | None = None
+        self._subscribed: set[str] = set()
+        self._gate: tuple | None = None  # (participant, step, t, cut, timer, t0)
+        self._refetch: asyncio.Task | None = None
+        self._closed = False
+        self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
+        bus.local.setdefault(("vclock-hosts", self.run), {})[self.id] = self
+        bus.subscribe_callback(keys.clock(run, "end"), self._on_end)
+        if mode == "virtual":
+            bus.subscribe_callback(keys.clock(run, "ctl", self.id), self._on_ctl)
+            bus.subscribe_callback(keys.clock(run, "ctl", "all"), self._on_ctl)
+            self._presence = Presence(
+                bus,
+                keys.clock(run, "coord"),
+                grace_s=grace_s,
+                on_gone=lambda _k: self._end(None, "coordinator lost"),
+            )
+        else:
+            self._presence = Presence(
+                bus, keys.alive_all(run), grace_s=grace_s, on_gone=self._on_peer_gone
+            )
+
+    def participant(
+        self, pid: int, priority: int = 0, streams: tuple[str, ...] | list[str] = ()
+    ) -> Participant:
+        """A new participant ``pid`` (>= -1; -1 is the simulator) subscribing to ``streams``.
+
+        ``priority`` orders participants due at the same time (lower first, then pid).
+        """
+        if isinstance(pid, bool) or not isinstance(pid, int) or pid < keys.SIM_ID:
+            raise ValueError(f"'pid' must be an int >= {keys.SIM_ID} (got {pid!r})")
+        if isinstance(priority, bool) or not isinstance(priority, int):
+            raise ValueError(f"'priority' must be an int (got {priority!r})")
+        if pid in self.participants:
+            raise ValueError(f"participant {pid} already exists in this host")
+        streams = tuple(streams)
+        for s in streams:
+            self._subscribe(s)
+        p = Participant(self, pid, priority, streams)
+        self.participants[pid] = p
+        return p
+
+    async def join_start(self) -> None:
+        """Wall mode with a barrier: wait for the mission's epoch (once per host).
+
+        Raises:
+            ClockError: refused by the barrier (too late, clock too far off) or no start.
+        """
+        if self._joining is None:
+            self._joining = asyncio.ensure_future(self._join())
+        await asyncio.shield(self._joining)
+
+    async def _join(self) -> None:
+        from transport.barrier import join_start
+
+        pids = [p for p in self.participants]
+        epoch, speed = await join_start(self.bus, self.run, pids)
+        self.wall = WallClock(speed, epoch)
+
+    # -- stream store -----------------------------------------------------------------------
+
+    def _subscribe(self, stream: str) -> None:
+        if stream in self._subscribed:
+            return
+        self._subscribed.add(stream)
+        prefix_len = len(keys.stream_all(self.run, stream)) - 1
+
+        def on_sample(key: str, data: bytes) -> None:
+            env = self.store.on_sample(stream, prefix_len, key, data)
+            if env is not None:
+                self._deliver(stream, env)
+
+        self.bus.subscribe_callback(keys.stream_all(self.run, stream), on_sample, remote_only=True)
+
+    def _ingest(self, stream: str, env: Envelope) -> None:
+        """A frame sent by a participant of this process (handed over directly)."""
+        if stream in self._subscribed and self.store.ingest(stream, env):
+            self._deliver(stream, env)
+
+    def _deliver(self, stream: str, env: Envelope) -> None:
+        if self.mode == "wall":
+            for p in self.participants.values():
+                if stream in p.streams and p.pid != env.sender and p.state != "done":
+                    p.inbox[stream].append(env)
+                    p._arrivals[stream] += 1
+                    p._arrived.set()
+            # Wall mode hands frames over as they come: the store keeps only the window.
+            self.store.drop_below(stream, env.sender, self.store.have(stream, env.sender))
+        elif self._gate is not None:
+            self._try_gate()
+
+    # -- protocol ---------------------------------------------------------------------------
+
+    def _report(self, p: Participant) -> None:
+        self._publish_report([p])
+
+    def _publish_report(self, ps: list[Participant], *, gone: bool = False) -> None:
+        if self._closed or not ps:
+            return
+        rows = [
+            [p.pid, p.step, p.wake, list(p.wake_on), dict(p.sent), p.state == "done", p.priority]
+            + ([True] if gone else [])
+            for p in ps
+        ]
+        coord = self.bus.local.get(("vclock-coord", self.run))
+        if coord is not None:  # same process: skip Zenoh, keep the message order
+            asyncio.get_running_loop().call_soon(coord._on_rows, self.id, rows)
+        else:
+            self._rep.put(msgpack.packb({"h": self.id, "r": rows}))
+
+    def _on_ctl(self, key: str, data: bytes) -> None:
+        try:
+            msg = msgpack.unpackb(data, strict_map_key=False)
+        except Exception:
+            log.error("clock host %s: malformed control message on %s", self.id, key)
+            return
+        self._on_ctl_msg(msg)
+
+    def _on_ctl_msg(self, msg: dict) -> None:
+        if self._closed:
+            return
+        if msg.get("sync"):
+            self._publish_report(
+                [p for p in self.participants.values() if p.state in ("blocked", "done")]
+            )
+            return
+        p = self.participants.get(msg["pid"])
+        if p is None:
+            return
+        step = msg["step"]
+        if step <= p.step or (self._gate is not None and self._gate[0] is p):
+            if step <= p.step and p.state in ("blocked", "done"):
+                self._report(p)  # our report may have been lost: repeat it
+            return
+        if p.state != "blocked":
+            log.warning("clock host: release of participant %d while %s", p.pid, p.state)
+            return
+        cut = msg["cut"]
+        # The participants the coordinator has declared dead so far: a deterministic view of
+        # deaths (a scheduled crash is noticed while the crashing participant is outstanding).
+        p.lost = frozenset(int(q) for q in msg.get("dead", ()))
+        timer = asyncio.get_running_loop().call_later(self.gate_timeout_s, self._gate_expired)
+        self._gate = (p, step, float(msg["t"]), cut, timer, time.monotonic())
+        self._try_gate()
+
+    def _missing(self, p: Participant, cut: dict) -> list[tuple[str, int, int, int]]:
+        """``(stream, sender, have, need)`` of every frame range the cut promises but that has
+        not arrived."""
+        missing = []
+        for s in p.streams:
+            for sender, n in cut.get(s, {}).items():
+                have = self.store.have(s, sender)
+                if sender != p.pid and have < n:
+                    missing.append((s, sender, have, n))
+        return missing
+
+    def _try_gate(self) -> None:
+        p, step, t, cut, timer, _ = self._gate
+        if self._missing(p, cut):
+            if self._refetch is None or self._refetch.done():
+                self._refetch = asyncio.ensure_future(self._refetch_missing())
+            return
+        timer.cancel()
+        self._gate = None
+        for s in p.streams:
+            per_sender = cut.get(s, {})
+            batch: list[Envelope] = []
+            for sender in sorted(per_sender):
+                if sender == p.pid:
+                    continue
+                ks = (s, sender)
+                lo, hi = p.delivered.get(ks, 0), per_sender[sender]
+                if hi > lo:
+                    batch.extend(self.store.frames(s, sender, lo, hi))
+                    p.delivered[ks] = hi
+                    self._forget_delivered(s, sender)
+            if batch:
+                p.inbox[s].extend(batch)
+        p._now = max(p._now, t)
+        p.step = step
+        self.stats["releases"] += 1
+        if p._resume is not None and not p._resume.done():
+            p._resume.set_result(None)
+
+    def _forget_delivered(self, stream: str, sender: int) -> None:
+        """Drop a sender's frames every local reader of ``stream`` has been given."""
+        readers = [
+            q.delivered.get((stream, sender), 0)
+            for q in self.participants.values()
+            if stream in q.streams and q.pid != sender and q.state != "done"
+        ]
+        if readers:
+            self.store.drop_below(stream, sender, min(readers))
+
+    async def _refetch_missing(self) -> None:
+        """While the gate waits, ask the senders again for what it waits for.
+
+        On loopback a frame arrives within a millisecond; one still missing after
+        ``REFETCH_AFTER_S`` was lost (a hub restart while it was in flight) and is fetched
+        from its sender's replay queryable, again every ``REFETCH_EVERY_S`` until it comes.
+        """
+        await asyncio.sleep(REFETCH_AFTER_S)
+        while self._gate is not None and not self._closed:
+            p, _step, _t, cut, _timer, _t0 = self._gate
+            for stream, sender, have, need in self._missing(p, cut):
+                if await self.store.fetch(stream, sender, have, need) and self._gate is not None:
+                    self._try_gate()
+            if self._gate is None:
+                return
+            await asyncio.sleep(REFETCH_EVERY_S)
+
+    def _gate_expired(self) -> None:
+        if self._gate is None:
+            return
+        p, _step, t, cut, _timer, t0 = self._gate
+        self._gate = None
+        missing = self._missing(p, cut)
+        desc = ", ".join(f"(stream {s!r}, sender {q}, seq {n})" for s, q, n, _ in missing)
+        err = GateTimeout(
+            f"clock gate of participant {p.pid} at t={t:g} timed out after "
+            f"{time.monotonic() - t0:.1f} s waiting for {desc}"
+        )
+        log.error("%s", err)
+        p.state = "done"  # it cannot continue; let the mission go on without it
+        self._report(p)
+        if p._resume is not None and not p._resume.done():
+            p._resume.set_exception(err)
+
+    def _on_peer_gone(self, key: str) -> None:
+        pid = participant_of(key)
+        if pid is None or self.ended.done():
+            return
+        for p in self.participants.values():
+            if p.pid != pid:
+                p.lost = p.lost | {pid}
+
+    def _on_end(self, key: str, data: bytes) -> None:
+        try:
+            msg = msgpack.unpackb(data)
+            t, reason = msg.get("t"), str(msg.get("reason", "end"))
+        except Exception:
+            t, reason = None, "end"
+        self._end(t, reason)
+
+    def _end(self, t: float | None, reason: str) -> None:
+        if self.ended.done():
+            return
+        self.end_reason, self.end_time = reason, t
+        self.ended.set_result(reason)
+        if self._gate is not None:
+            self._gate[4].cancel()
+            self._gate = None
+        if self._refetch is not None:
+            self._refetch.cancel()
+        for p in self.participants.values():
+            if p._resume is not None and not p._resume.done():
+                p._resume.set_exception(MissionOver(f"the mission is over ({reason})"))
+            p._arrived.set()
+
+    def end_mission(self, reason: str = "stopped") -> None:
+        """Announce the end to every host of the run (wall mode has no coordinator to do it)."""
+        t = self.wall.now() if self.wall is not None else None
+        self.bus.put(keys.clock(self.run, "end"), msgpack.packb({"t": t, "reason": reason}))
+        self._end(t, reason)
+
+    async def wait_end(self) -> str:
+        """Wait for the end of the mission; returns its reason."""
+        return await asyncio.shield(self.ended)
+
+    async def close(self) -> None:
+        """Withdraw this host's participants (their tokens go). Call after the mission end.
+
+        Closing before the end makes the coordinator treat unfinished participants as dead.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        self.bus.local.get(("vclock-hosts", self.run), {}).pop(self.id, None)
+        self._end(None, "host closed")
+        self._presence.close()
+        for p in self.participants.values():
+            for pub in p._pubs.values():
+                pub.close()
+            if p._token is not None:
+                p._token.close()
+                p._token = None
