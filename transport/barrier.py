@@ -4,19 +4,20 @@ On the virtual clock the coordinator decides every instant, so parts need no com
 the wall clock each part counts mission time from an epoch, and parts started seconds apart, or
 on machines whose clocks disagree, would otherwise live in different missions. So:
 
-- :class:`StartBarrier` (the coordinator's side, next to the simulator) waits until the
-  simulator and every expected robot have joined (their liveliness tokens), then announces the
-  mission epoch: ``clock/epoch`` ``{epoch, speed, joined}``, published and also served as a
-  queryable, in the coordinator's ``time.time()``. It answers ``clock/time`` with its clock.
-- :func:`join_start` (every other host) measures its clock's offset to the coordinator's
-  (``clock/time``, best of a few round trips), refuses to start when it exceeds the tolerance,
-  waits for the epoch, refuses to start if its participants are not among those that joined
-  (they came too late), and returns the epoch in its own clock.
+- :class:`StartBarrier` (the coordinator's side, next to the simulator) answers ``clock/time``
+  with its clock and ``clock/join`` with the state of the start. Hosts join by asking
+  ``clock/join`` with their id and participants; once the joined hosts cover the simulator and
+  every expected robot, it fixes the mission epoch (its ``time.time()`` plus a margin) and says
+  so on ``clock/epoch``. A host that asks to join after that is refused.
+- :func:`join_start` (every host, the simulator's too) measures its clock's offset to the
+  coordinator's (``clock/time``, best of a few round trips), refuses to start when it exceeds the
+  tolerance, joins, waits for the start and returns the epoch in its own clock.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from collections.abc import Iterable
@@ -26,7 +27,6 @@ import msgpack
 from transport import keys
 from transport.bus import Bus
 from transport.errors import ClockError
-from transport.presence import Presence, participant_of
 
 __all__ = [
     "MAX_OFFSET_S",
@@ -50,6 +50,10 @@ OFFSET_SAMPLES = 5
 class StartBarrier:
     """The coordinator's side of the wall-clock start (see the module docstring).
 
+    Hosts join by asking ``clock/join`` with their host id and participants; the barrier opens
+    once the joined hosts cover the roster. A host that asks after it opened, and was not among
+    those that joined, is refused.
+
     Args:
         bus: the coordinator's bus.
         run: the run id.
@@ -63,26 +67,16 @@ class StartBarrier:
         self.roster = frozenset(roster)
         self.speed = float(speed)
         self.epoch: float | None = None
-        self.joined: frozenset[int] = frozenset()
+        self.hosts: dict[str, frozenset[int]] = {}
+        self.refused: list[str] = []
         self._present: set[int] = set()
         self._ready = asyncio.Event()
         self._pub = bus.publisher(keys.clock(self.run, "epoch"), reliable=True, block=True)
         self._owned = [
             self._pub,
             bus.serve(keys.clock(self.run, "time"), self._on_time),
-            bus.serve(keys.clock(self.run, "epoch"), self._on_epoch),
+            bus.serve(keys.clock(self.run, "join"), self._on_join),
         ]
-        self._presence = Presence(bus, keys.alive_all(self.run), grace_s=0.0, on_back=self._back)
-
-    def _back(self, key: str) -> None:
-        pid = participant_of(key)
-        if pid is None or self.epoch is not None:
-            if pid is not None and pid not in self.joined and self.epoch is not None:
-                log.warning("participant %s joined after the start; it will be refused", pid)
-            return
-        self._present.add(pid)
-        if self.roster <= self._present:
-            self._ready.set()
 
     def missing(self) -> list[int]:
         """Rostered participants not joined yet."""
@@ -91,18 +85,27 @@ class StartBarrier:
     async def _on_time(self, _key: str, _payload: bytes) -> bytes:
         return msgpack.packb({"t": time.time()})
 
-    async def _on_epoch(self, _key: str, _payload: bytes) -> bytes:
+    async def _on_join(self, _key: str, payload: bytes) -> bytes:
+        try:
+            msg = msgpack.unpackb(payload)
+            host, pids = str(msg["h"])[:200], frozenset(int(p) for p in msg["p"])
+        except Exception:
+            raise ValueError("a join is {h: host id, p: [participant ids]}") from None
+        if self.epoch is None:
+            self.hosts[host] = pids
+            self._present |= pids & self.roster
+            if self.roster <= self._present:
+                self._ready.set()
+            return msgpack.packb({"state": "waiting"})
+        if host not in self.hosts:
+            if host not in self.refused:
+                self.refused.append(host)
+                log.warning("host %s asked to join after the start; refused", host)
+            return msgpack.packb({"state": "refused", "epoch": self.epoch})
         return msgpack.packb(self._announcement())
 
     def _announcement(self) -> dict:
-        if self.epoch is None:
-            return {"state": "waiting"}
-        return {
-            "state": "started",
-            "epoch": self.epoch,
-            "speed": self.speed,
-            "joined": sorted(self.joined),
-        }
+        return {"state": "started", "epoch": self.epoch, "speed": self.speed}
 
     async def open(self, timeout_s: float) -> float:
         """Wait for every rostered participant, then announce the epoch; returns it.
@@ -117,13 +120,11 @@ class StartBarrier:
             raise TimeoutError(
                 f"participant(s) {who} did not join within {timeout_s:g} s"
             ) from None
-        self.joined = frozenset(self._present)
         self.epoch = time.time() + START_MARGIN_S
         self._pub.put(msgpack.packb(self._announcement()))
         return self.epoch
 
     def close(self) -> None:
-        self._presence.close()
         for obj in self._owned:
             obj.close()
 
@@ -165,6 +166,7 @@ async def measure_offset(bus: Bus, run: str, samples: int = OFFSET_SAMPLES) -> C
 async def join_start(
     bus: Bus,
     run: str,
+    host: str,
     pids: Iterable[int],
     *,
     max_offset_s: float = MAX_OFFSET_S,
@@ -172,25 +174,22 @@ async def join_start(
 ) -> tuple[float, float]:
     """Join a wall-clock mission's start: ``(epoch in this host's clock, speed)``.
 
+    Args:
+        bus: this host's bus.
+        run: the run id.
+        host: this host's id (``ClockHost.id``).
+        pids: the participants it hosts.
+
     Raises:
-        ClockError: this clock is too far from the coordinator's, the participants ``pids``
-            joined after the mission started, or no start was announced within ``timeout_s``.
+        ClockError: this clock is too far from the coordinator's, this host asked to join
+            after the mission started, or no start came within ``timeout_s``.
     """
     pids = sorted(pids)
-    loop = asyncio.get_running_loop()
-    heard: asyncio.Future = loop.create_future()
-
-    def on_epoch(_key: str, data: bytes) -> None:
-        try:
-            msg = msgpack.unpackb(data)
-        except Exception:
-            return
-        if isinstance(msg, dict) and msg.get("state") == "started" and not heard.done():
-            heard.set_result(msg)
-
-    sub = bus.subscribe_callback(keys.clock(run, "epoch"), on_epoch)
+    join = msgpack.packb({"h": host, "p": pids})
+    announced = asyncio.Event()
+    sub = bus.subscribe_callback(keys.clock(run, "epoch"), lambda _k, _d: announced.set())
+    deadline = time.monotonic() + timeout_s
     try:
-        deadline = time.monotonic() + timeout_s
         offset = None
         while offset is None:
             try:
@@ -204,23 +203,24 @@ async def join_start(
                 f"run {run}: this clock is {offset.offset_s:+.3f} s off the coordinator's "
                 f"(tolerance {max_offset_s:g} s); synchronise the clocks (NTP/PTP) first"
             )
-        while not heard.done():
-            for r in await bus.query(keys.clock(run, "epoch"), b"", timeout_s=2.0):
-                if r.ok:
-                    on_epoch("", r.payload)
-            if heard.done() or time.monotonic() > deadline:
-                break
-            await asyncio.wait([heard], timeout=0.5)
-        if not heard.done():
-            raise ClockError(f"run {run}: no start announced within {timeout_s:g} s")
-        msg = heard.result()
+        while True:
+            answer = None
+            for r in await bus.query(keys.clock(run, "join"), join, timeout_s=2.0):
+                with contextlib.suppress(Exception):
+                    answer = msgpack.unpackb(r.payload) if r.ok else answer
+            state = answer.get("state") if isinstance(answer, dict) else None
+            if state == "started":
+                return float(answer["epoch"]) - offset.offset_s, float(answer["speed"])
+            if state == "refused":
+                who = ", ".join(keys.participant_name(p) for p in pids)
+                raise ClockError(
+                    f"run {run} had already started when participant(s) {who} joined too late "
+                    "(start every part before the simulator's start barrier opens)"
+                )
+            if time.monotonic() > deadline:
+                raise ClockError(f"run {run}: no start announced within {timeout_s:g} s")
+            announced.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(announced.wait(), 0.5)
     finally:
         sub.close()
-    late = [p for p in pids if p not in set(msg.get("joined", ()))]
-    if late:
-        who = ", ".join(keys.participant_name(p) for p in late)
-        raise ClockError(
-            f"run {run} started without participant(s) {who}: they joined too late (start "
-            "every part before the simulator's start barrier opens)"
-        )
-    return float(msg["epoch"]) - offset.offset_s, float(msg.get("speed", 1.0))

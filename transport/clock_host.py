@@ -151,8 +151,7 @@ class ClockHost:
     async def _join(self) -> None:
         from transport.barrier import join_start
 
-        pids = [p for p in self.participants]
-        epoch, speed = await join_start(self.bus, self.run, pids)
+        epoch, speed = await join_start(self.bus, self.run, self.id, list(self.participants))
         self.wall = WallClock(speed, epoch)
 
     # -- stream store -----------------------------------------------------------------------

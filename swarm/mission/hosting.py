@@ -18,6 +18,7 @@ from swarm.mission.spec import MissionSpec, robot_config
 from transport import keys
 from transport.bus import Bus, BusConfig
 from transport.clock_host import ClockHost
+from transport.errors import ClockError, MissionOver
 from transport.presence import DEFAULT_GRACE_S, Presence
 
 __all__ = ["build_robots", "host_robots", "robot_policy", "worker_main"]
@@ -78,6 +79,8 @@ async def host_robots(
     Raises:
         PartLost: the coordinator or the simulator's side went away before the mission's
             normal end (the caller exits non-zero).
+        ClockError: the clock refused this host (it joined after the start, or its clock is
+            too far from the coordinator's).
     """
     roster = frozenset({keys.SIM_ID, *range(spec.scenario.robots.count)})
     host = ClockHost(
@@ -99,18 +102,23 @@ async def host_robots(
     )
     robots = build_robots(bus, host, spec, ids)
     tasks = [asyncio.ensure_future(r.run()) for r in robots]
+    refused: BaseException | None = None
     try:
-        await asyncio.wait(
-            [asyncio.gather(*tasks, return_exceptions=True), runner_gone],
-            return_when=asyncio.FIRST_COMPLETED,
+        pending = {*tasks, runner_gone}
+        while pending - {runner_gone} and not runner_gone.done():
+            done, pending = await asyncio.wait(pending, return_when=asyncio.FIRST_COMPLETED)
+            for t in done:
+                exc = t.exception() if t is not runner_gone else None
+                if isinstance(exc, ClockError) and not isinstance(exc, MissionOver):
+                    refused = exc  # the clock refused this host (a late join, a clock offset)
+                elif exc is not None:
+                    log.error("robot task failed: %r", exc)
+            if refused is not None:
+                break
+        lost = refused is None and (
+            host.end_reason == "coordinator lost" or (runner_gone.done() and not host.ended.done())
         )
-        for t in tasks:
-            if t.done() and t.exception() is not None:
-                log.error("robot task failed: %r", t.exception())
-        lost = host.end_reason == "coordinator lost" or (
-            runner_gone.done() and not host.ended.done()
-        )
-        if not lost:
+        if refused is None and not lost:
             # Stay up so the runner can query knowledge and reports, until it says shutdown.
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(
@@ -122,6 +130,8 @@ async def host_robots(
             t.cancel()
         watch.close()
         await host.close()
+    if refused is not None:
+        raise refused
     if lost:
         raise PartLost(
             f"run {spec.run}: the simulator's side (coordinator, runner) went away before the "
@@ -164,7 +174,7 @@ def worker_main(
             watch.cancel()
             try:
                 work.result()
-            except PartLost as exc:
+            except (PartLost, ClockError) as exc:
                 log.error("%s", exc)
                 return 1
             return 0
