@@ -30,6 +30,8 @@ log = logging.getLogger(__name__)
 REFETCH_AFTER_S = 0.3
 """A frame a release promised that is still missing this long after it was due is refetched."""
 REFETCH_EVERY_S = 1.0
+SAMPLE_QUEUE = 65_536
+"""Samples of one counted stream waiting for the event loop, at most."""
 
 
 # -- the host -------------------------------------------------------------------------------
@@ -167,7 +169,11 @@ class ClockHost:
             if env is not None:
                 self._deliver(stream, env)
 
-        self.bus.subscribe_callback(keys.stream_all(self.run, stream), on_sample, remote_only=True)
+        # Bounded hand-off from Zenoh's thread: a flood beyond it drops the oldest samples,
+        # which the gate fetches again if they were genuine (see StreamStore.fetch).
+        self.bus.subscribe_callback(
+            keys.stream_all(self.run, stream), on_sample, remote_only=True, maxlen=SAMPLE_QUEUE
+        )
 
     def _ingest(self, stream: str, env: Envelope) -> None:
         """A frame sent by a participant of this process (handed over directly)."""

@@ -25,13 +25,16 @@ from transport.bus import Bus
 from transport.codec import MAX_BYTES, MAX_MESSAGE_BYTES
 from transport.framing import HEADER_BYTES, STREAM_MESSAGES, Envelope, frame, unframe
 
-__all__ = ["KEEP_SENT", "MAX_REPLAY_FRAMES", "SEQ_WINDOW", "StreamStore"]
+__all__ = ["KEEP_SENT", "MAX_HELD_BYTES", "MAX_REPLAY_FRAMES", "SEQ_WINDOW", "StreamStore"]
 
 log = logging.getLogger(__name__)
 
-SEQ_WINDOW = 4096
-"""Frames a sender may be ahead of what was received from it (a robot sends one Plan and one
-Leg per decision; the clock releases it again only after they arrived)."""
+SEQ_WINDOW = 1024
+"""How far past the first missing frame of a sender a frame may be and still be kept. Each
+publisher's frames arrive in order, so a genuine frame beyond it means a gap that long: it is
+refused and fetched again (replay) once the gap closes."""
+MAX_HELD_BYTES = 32 << 20
+"""Most bytes of one sender's frames held per stream (not yet handed to every local reader)."""
 KEEP_SENT = 1024
 """Frames a sender keeps per stream for replay (an outage holds the virtual clock, so at most one
 participant's step is in flight when it starts)."""
@@ -81,8 +84,10 @@ class StreamStore:
             "foreign": 0,
             "out_of_window": 0,
             "oversize": 0,
+            "over_budget": 0,
             "replayed": 0,
         }
+        self._held: dict[StreamKey, int] = {}  # bytes in _box per key
         self._box: dict[StreamKey, dict[int, Envelope]] = {}
         self._have: dict[StreamKey, int] = {}  # contiguous count from seq 0
         self._sent: dict[StreamKey, deque[Envelope]] = {}
@@ -111,6 +116,11 @@ class StreamStore:
         if env.seq >= have + self.window:
             self.stats["out_of_window"] += 1
             return False
+        held = self._held.get(ks, 0) + len(env.payload)
+        if held > MAX_HELD_BYTES:
+            self.stats["over_budget"] += 1
+            return False
+        self._held[ks] = held
         self.stats["received"] += 1
         box[env.seq] = env
         while have in box:
@@ -125,11 +135,16 @@ class StreamStore:
 
     def drop_below(self, stream: str, sender: int, n: int) -> None:
         """Forget ``sender``'s frames below ``n`` on ``stream`` (every local reader has them)."""
-        box = self._box.get((stream, sender))
+        ks = (stream, sender)
+        box = self._box.get(ks)
         if not box:
             return
         for q in [q for q in box if q < n]:
-            del box[q]
+            self._held[ks] -= len(box.pop(q).payload)
+
+    def held(self) -> tuple[int, int]:
+        """``(frames, bytes)`` held now, over every sender and stream."""
+        return sum(len(b) for b in self._box.values()), sum(self._held.values())
 
     def on_sample(self, stream: str, prefix_len: int, key: str, data: bytes) -> Envelope | None:
         """A sample from the stream's subscription: the envelope if kept, else None."""

@@ -70,6 +70,9 @@ class MissionOutcome:
     processes: int = 0
     endpoints: list[str] = field(default_factory=list)
     outages: list[dict[str, float]] = field(default_factory=list)
+    transport: dict[str, int] = field(default_factory=dict)
+    """This process's frame-store counters (received, duplicates, malformed, foreign,
+    out_of_window, oversize, over_budget, replayed, releases, held_frames, held_bytes)."""
 
     @property
     def status(self) -> str:
@@ -166,6 +169,8 @@ async def run_mission(
             reports, knowledge = await _collect(sim, where.groups(alive_ids, n))
         finally:
             outages.close()
+            frames, held = host.store.held()
+            counters = {**host.stats, "held_frames": frames, "held_bytes": held}
             bus.put(keys.control(spec.run, "shutdown"), b"1")
             await host.close()
             if coord is not None:
@@ -191,6 +196,7 @@ async def run_mission(
         processes=where.processes,
         endpoints=endpoints,
         outages=outages.intervals,
+        transport=counters,
     )
 
 

@@ -89,3 +89,50 @@ async def test_garbage_on_every_key_changes_nothing():
     assert sent["puts"] > 100 and sent["queries"] > 0
     result = assemble_result(out).comparable()
     assert result == clean
+
+
+async def test_floods_of_forged_frames_cost_bounded_memory_and_change_nothing():
+    """Before: 50,000 well-formed frames with far-future seqs added +50 MB per robot process,
+    kept to the end; frames from senders not in the mission were merged. After: refused at the
+    door (outside the sender's window, or not in the roster), counted, and the result is the
+    undisturbed one."""
+    from transport.framing import frame
+
+    clean = assemble_result(await run_mission(make_spec("case2", seed=4))).comparable()
+    port = _free_port()
+    spec = make_spec("case2", seed=4)
+    stop = asyncio.Event()
+    sent = {"future": 0, "foreign": 0, "big": 0}
+
+    async def attacker() -> None:
+        for _ in range(100):
+            try:
+                bus = await Bus.open(BusConfig.client([f"tcp/127.0.0.1:{port}"]))
+                break
+            except TransportError:
+                await asyncio.sleep(0.02)
+        async with bus:
+            seq = 10_000
+            junk = b"\x00" * (64 << 10)
+            while not stop.is_set():
+                for _ in range(200):
+                    bus.put(keys.stream(spec.run, "radio", 0), frame(0, seq, 1.0, b"x" * 40))
+                    seq += 1
+                sent["future"] += 200
+                bus.put(keys.stream(spec.run, "radio", 99), frame(99, 0, 1.0, b"y" * 40))
+                sent["foreign"] += 1
+                bus.put(keys.stream(spec.run, "radio", 1), frame(1, 50_000 + seq, 1.0, junk))
+                sent["big"] += 1
+                await asyncio.sleep(0.005)
+
+    task = asyncio.ensure_future(attacker())
+    try:
+        out = await run_mission(spec, bus_config=BusConfig.hub([f"tcp/127.0.0.1:{port}"]))
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, 10)
+    assert sent["future"] > 1000
+    assert assemble_result(out).comparable() == clean
+    t = out.transport
+    assert t["out_of_window"] > 0 and t["foreign"] > 0
+    assert t["held_bytes"] < 8 << 20  # nothing forged is kept
