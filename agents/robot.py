@@ -55,7 +55,7 @@ from transport.messages import (
     event_row,
 )
 
-__all__ = ["RADIO", "ROBOT_STREAMS", "Robot", "RobotStats"]
+__all__ = ["RADIO", "ROBOT_PUBLISHES", "ROBOT_STREAMS", "Robot", "RobotStats"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +66,8 @@ second for up to two minutes (a hub restart is an outage, not a lost reading).""
 RADIO, LEG, END = keys.RADIO_STREAM, keys.LEG_STREAM, keys.END_STREAM
 ROBOT_STREAMS = (RADIO, END)
 """The counted streams a robot's clock participant subscribes to."""
+ROBOT_PUBLISHES = (RADIO, LEG)
+"""The counted streams a robot sends on."""
 MIN_LEG_M = 1e-6  # a shorter leg is a stay: the robot holds position for one sample period
 
 

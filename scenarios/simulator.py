@@ -90,6 +90,7 @@ class RobotTrack:
 
     legs: Track = field(default_factory=Track)
     death_t: float | None = None
+    earliest_hit: float = 0.0  # the robot cannot come within epsilon of the source before this
 
 
 class Simulator:
@@ -129,6 +130,7 @@ class Simulator:
         self.noise_std = float(scenario.field.noise_std)
         self.eps = float(scenario.mission.epsilon)
         self.t_max = float(scenario.mission.t_max)
+        self.speed = float(scenario.robots.speed)
         self.tracks: dict[int, RobotTrack] = {}
         self.crashes = dict(crashes or {})
         self.t_hit = math.inf
@@ -190,6 +192,10 @@ class Simulator:
                     continue
                 seg = seg.truncate(crash)  # the robot dies mid-leg: only what it drove counts
             hit = first_hit_time(seg.start, seg.end, seg.t0, seg.t1, self.source, self.eps)
+            # After this leg the robot drives at speed V from its end: it cannot reach the
+            # source's epsilon-disc sooner than the straight line allows.
+            gap = max(0.0, float(np.linalg.norm(seg.end - self.source)) - self.eps)
+            track.earliest_hit = hit if hit is not None else seg.t1 + gap / self.speed
             if hit is not None and (hit, leg.sender) < (self.t_hit, self.hit_robot or 0):
                 self.t_hit, self.hit_robot = hit, leg.sender
 
@@ -203,6 +209,21 @@ class Simulator:
         if track.death_t is None:
             track.death_t = min(t, self.crashes.get(robot, math.inf))
 
+    def horizon(self, pending: list[float]) -> float:
+        """The earliest time the referee could end the mission or take a snapshot: robots
+        drive at speed V, so none can reach the source before the straight-line bound from
+        where its last leg ends (its first hit, if that leg has one). The clock may run robots
+        in parallel up to here (lookahead)."""
+        start = np.asarray(self.scenario.robots.start, dtype=float)
+        gap0 = max(0.0, float(np.linalg.norm(start - self.source)) - self.eps) / self.speed
+        bound = min(self.t_hit, self.t_max, pending[0] if pending else math.inf)
+        for robot in range(self.scenario.robots.count):
+            track = self.tracks.get(robot)
+            if self.stop_time(robot) < math.inf or robot in self.p.lost:
+                continue  # a dead robot sends nothing more
+            bound = min(bound, track.earliest_hit if track is not None and track.legs else gap0)
+        return bound
+
     async def run(self) -> MissionEnd:
         """Referee until the mission ends; publishes and returns the MissionEnd."""
         await self.p.start()
@@ -210,6 +231,7 @@ class Simulator:
         try:
             while True:
                 due = min(self.t_hit, self.t_max, pending[0] if pending else math.inf)
+                self.p.horizon = max(self.horizon(pending), self.p.now())
                 await self.p.sleep_until(max(due, self.p.now()), wake_on=(LEG_STREAM,))
                 self._ingest_legs()
                 due = min(self.t_hit, self.t_max)

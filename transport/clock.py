@@ -100,11 +100,24 @@ class Participant:
     finishes would hold the virtual clock forever).
     """
 
-    def __init__(self, host: ClockHost, pid: int, priority: int, streams: tuple[str, ...]):
+    def __init__(
+        self,
+        host: ClockHost,
+        pid: int,
+        priority: int,
+        streams: tuple[str, ...],
+        publishes: tuple[str, ...] | None = None,
+    ):
         self.host = host
         self.pid = pid
         self.priority = priority
         self.streams = streams
+        # What it may send on (None: anything): with lookahead, the coordinator runs at once
+        # participants that cannot send each other anything in time.
+        self.publishes = publishes
+        # It promises to send nothing before this mission time (None: its wake time). The
+        # referee reports the earliest time the mission could end.
+        self.horizon: float | None = None
         self._now = 0.0
         self.state: Literal["new", "started", "running", "blocked", "done"] = "new"
         self.step = 0  # releases consumed

@@ -11,6 +11,7 @@ import asyncio
 import logging
 import time
 import uuid
+from dataclasses import dataclass
 from typing import Literal
 
 import msgpack
@@ -35,6 +36,18 @@ SAMPLE_QUEUE = 65_536
 
 
 # -- the host -------------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class _Gate:
+    """A release waiting until the store holds every frame its cut promises."""
+
+    p: Participant
+    step: int
+    t: float
+    cut: dict
+    timer: asyncio.TimerHandle
+    t0: float
 
 
 class ClockHost:
@@ -100,7 +113,8 @@ class ClockHost:
         self.end_reason = ""
         self.end_time: float | None = None
         self._subscribed: set[str] = set()
-        self._gate: tuple | None = None  # (participant, step, t, cut, timer, t0)
+        # Releases waiting for their frames, by participant (several at once with lookahead).
+        self._gates: dict[int, _Gate] = {}
         self._refetch: asyncio.Task | None = None
         self._closed = False
         self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
@@ -121,11 +135,17 @@ class ClockHost:
             )
 
     def participant(
-        self, pid: int, priority: int = 0, streams: tuple[str, ...] | list[str] = ()
+        self,
+        pid: int,
+        priority: int = 0,
+        streams: tuple[str, ...] | list[str] = (),
+        publishes: tuple[str, ...] | list[str] | None = None,
     ) -> Participant:
         """A new participant ``pid`` (>= -1; -1 is the simulator) subscribing to ``streams``.
 
         ``priority`` orders participants due at the same time (lower first, then pid).
+        ``publishes`` names the streams it sends on (None: any); with stream latencies the
+        coordinator uses it to run at once participants that cannot owe each other a frame.
         """
         if isinstance(pid, bool) or not isinstance(pid, int) or pid < keys.SIM_ID:
             raise ValueError(f"'pid' must be an int >= {keys.SIM_ID} (got {pid!r})")
@@ -136,7 +156,8 @@ class ClockHost:
         streams = tuple(streams)
         for s in streams:
             self._subscribe(s)
-        p = Participant(self, pid, priority, streams)
+        pubs = None if publishes is None else tuple(publishes)
+        p = Participant(self, pid, priority, streams, pubs)
         self.participants[pid] = p
         return p
 
@@ -189,8 +210,8 @@ class ClockHost:
                     p._arrived.set()
             # Wall mode hands frames over as they come: the store keeps only the window.
             self.store.drop_below(stream, env.sender, self.store.have(stream, env.sender))
-        elif self._gate is not None:
-            self._try_gate()
+        elif self._gates:
+            self._try_gates()
 
     # -- protocol ---------------------------------------------------------------------------
 
@@ -201,10 +222,13 @@ class ClockHost:
         if self._closed or not ps:
             return
         rows = [
-            [p.pid, p.step, p.wake, list(p.wake_on), dict(p.sent), p.state == "done", p.priority]
-            + ([True] if gone else [])
+            [
+                p.pid, p.step, p.wake, list(p.wake_on), dict(p.sent), p.state == "done",
+                p.priority, gone, list(p.streams),
+                None if p.publishes is None else list(p.publishes), p.horizon,
+            ]
             for p in ps
-        ]
+        ]  # fmt: skip
         coord = self.bus.local.get(("vclock-coord", self.run))
         if coord is not None:  # same process: skip Zenoh, keep the message order
             asyncio.get_running_loop().call_soon(coord._on_rows, self.id, rows)
@@ -231,7 +255,7 @@ class ClockHost:
         if p is None:
             return
         step = msg["step"]
-        if step <= p.step or (self._gate is not None and self._gate[0] is p):
+        if step <= p.step or p.pid in self._gates:
             if step <= p.step and p.state in ("blocked", "done"):
                 self._report(p)  # our report may have been lost: repeat it
             return
@@ -242,9 +266,11 @@ class ClockHost:
         # The participants the coordinator has declared dead so far: a deterministic view of
         # deaths (a scheduled crash is noticed while the crashing participant is outstanding).
         p.lost = frozenset(int(q) for q in msg.get("dead", ()))
-        timer = asyncio.get_running_loop().call_later(self.gate_timeout_s, self._gate_expired)
-        self._gate = (p, step, float(msg["t"]), cut, timer, time.monotonic())
-        self._try_gate()
+        timer = asyncio.get_running_loop().call_later(
+            self.gate_timeout_s, self._gate_expired, p.pid
+        )
+        self._gates[p.pid] = _Gate(p, step, float(msg["t"]), cut, timer, time.monotonic())
+        self._try_gates()
 
     def _missing(self, p: Participant, cut: dict) -> list[tuple[str, int, int, int]]:
         """``(stream, sender, have, need)`` of every frame range the cut promises but that has
@@ -257,14 +283,18 @@ class ClockHost:
                     missing.append((s, sender, have, n))
         return missing
 
-    def _try_gate(self) -> None:
-        p, step, t, cut, timer, _ = self._gate
+    def _try_gates(self) -> None:
+        for gate in sorted(self._gates.values(), key=lambda g: (g.t, g.p.priority, g.p.pid)):
+            self._try_gate(gate)
+
+    def _try_gate(self, gate: _Gate) -> None:
+        p, step, t, cut = gate.p, gate.step, gate.t, gate.cut
         if self._missing(p, cut):
             if self._refetch is None or self._refetch.done():
                 self._refetch = asyncio.ensure_future(self._refetch_missing())
             return
-        timer.cancel()
-        self._gate = None
+        gate.timer.cancel()
+        del self._gates[p.pid]
         for s in p.streams:
             per_sender = cut.get(s, {})
             batch: list[Envelope] = []
@@ -303,20 +333,24 @@ class ClockHost:
         from its sender's replay queryable, again every ``REFETCH_EVERY_S`` until it comes.
         """
         await asyncio.sleep(REFETCH_AFTER_S)
-        while self._gate is not None and not self._closed:
-            p, _step, _t, cut, _timer, _t0 = self._gate
-            for stream, sender, have, need in self._missing(p, cut):
-                if await self.store.fetch(stream, sender, have, need) and self._gate is not None:
-                    self._try_gate()
-            if self._gate is None:
+        while self._gates and not self._closed:
+            wanted = {
+                (stream, sender): (have, need)
+                for gate in list(self._gates.values())
+                for stream, sender, have, need in self._missing(gate.p, gate.cut)
+            }
+            for (stream, sender), (have, need) in sorted(wanted.items()):
+                if await self.store.fetch(stream, sender, have, need) and self._gates:
+                    self._try_gates()
+            if not self._gates:
                 return
             await asyncio.sleep(REFETCH_EVERY_S)
 
-    def _gate_expired(self) -> None:
-        if self._gate is None:
+    def _gate_expired(self, pid: int) -> None:
+        gate = self._gates.pop(pid, None)
+        if gate is None:
             return
-        p, _step, t, cut, _timer, t0 = self._gate
-        self._gate = None
+        p, t, cut, t0 = gate.p, gate.t, gate.cut, gate.t0
         missing = self._missing(p, cut)
         desc = ", ".join(f"(stream {s!r}, sender {q}, seq {n})" for s, q, n, _ in missing)
         err = GateTimeout(
@@ -350,9 +384,9 @@ class ClockHost:
             return
         self.end_reason, self.end_time = reason, t
         self.ended.set_result(reason)
-        if self._gate is not None:
-            self._gate[4].cancel()
-            self._gate = None
+        for gate in self._gates.values():
+            gate.timer.cancel()
+        self._gates.clear()
         if self._refetch is not None:
             self._refetch.cancel()
         for p in self.participants.values():

@@ -173,6 +173,22 @@ class FaultConfig(BaseModel):
             and not self.blackouts
         )
 
+    def min_latency_s(self) -> float:
+        """The smallest one-way radio latency the model can draw, s (0 if unbounded below)."""
+        if self.jitter_s == 0.0:
+            return self.latency_s
+        if self.jitter_dist == "uniform":
+            return max(0.0, self.latency_s - math.sqrt(3.0) * self.jitter_s)
+        if self.jitter_dist == "exponential":
+            return max(0.0, self.latency_s - self.jitter_s)
+        return 0.0  # normal: clipped at 0
+
+    def lookahead(self) -> dict[str, float]:
+        """Per counted stream, the delay every frame is guaranteed to take (radio: the minimum
+        latency): the virtual clock may run participants this far apart at once."""
+        lat = self.min_latency_s()
+        return {"radio": lat} if lat > 0 else {}
+
     def crash_times(self) -> dict[int, float]:
         """Earliest scheduled crash time per robot."""
         out: dict[int, float] = {}

@@ -20,6 +20,7 @@ Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
 from __future__ import annotations
 
 import asyncio
+import bisect
 import contextlib
 import logging
 import math
@@ -38,6 +39,11 @@ __all__ = ["Release", "Schedule", "VirtualCoordinator"]
 log = logging.getLogger(__name__)
 
 
+Key = tuple[float, int, int]
+"""``(time, priority, pid)``: the order of events (SimPy's ``(time, priority, counter)``)."""
+_START = -(2**62)  # priority of what was sent before any release (at start)
+
+
 @dataclass(slots=True)
 class _State:
     host: str | None = None
@@ -47,10 +53,18 @@ class _State:
     wake: float = math.inf
     wake_on: tuple[str, ...] = ()
     sent: dict[str, int] = field(default_factory=dict)
-    seen: dict[str, int] = field(default_factory=dict)  # others' totals at its last release
     done: bool = False
     alive: bool = False
     dead: bool = False
+    subs: frozenset[str] | None = None  # streams it reads (None: unknown, any)
+    pubs: frozenset[str] | None = None  # streams it sends on (None: unknown, any)
+    horizon: float | None = None  # reported: it sends nothing before this time
+    running: float | None = None  # release time of its outstanding step, if any
+    death: Key | None = None
+    # Per stream and sender: how many of the sender's frames it has been given.
+    delivered: dict[str, dict[int, int]] = field(default_factory=dict)
+    # Per stream: (key of the step, count after it) of its own sends, in order.
+    history: dict[str, tuple[list[Key], list[int]]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,39 +78,102 @@ class Release:
 
 
 class Schedule:
-    """The coordinator's decisions, without I/O (feed it reports and deaths, ask ``next``)."""
+    """The coordinator's decisions, without I/O (feed it reports and deaths, ask ``next``).
 
-    def __init__(self, roster: set[int], record: bool = False) -> None:
+    Semantics (the same however many participants run at once): a participant released at
+    ``(t, priority, pid)`` receives, on a stream of latency 0, every frame sent before its
+    release (participants due at the same time run in ``(priority, pid)`` order; one woken by a
+    frame runs after its sender); on a stream of latency ``L > 0`` (``lookahead``), every frame
+    sent at a time ``<= t - L``. With no latency this is the one-at-a-time schedule of a reference
+    heap; with ``L > 0`` participants whose events lie within ``L`` of each other do not depend
+    on each other, so :meth:`next` releases every participant that is *safe*: no other
+    participant can still send it a frame it is owed (conservative lookahead).
+
+    Args:
+        roster: the participant ids to wait for.
+        record: keep the release trace ``[(t, pid), ...]`` in :attr:`log`.
+        lookahead: latency per stream, s (missing streams: 0). Deaths travel like frames of
+            ``death_stream``.
+        parallel: release every safe participant at once (False: the same semantics one at a
+            time, the reference the parallel schedule is tested against).
+    """
+
+    def __init__(
+        self,
+        roster: set[int],
+        record: bool = False,
+        lookahead: dict[str, float] | None = None,
+        death_stream: str = keys.RADIO_STREAM,
+        parallel: bool = True,
+    ) -> None:
         self.log: list[tuple[float, int]] | None = [] if record else None
         self.roster = frozenset(int(p) for p in roster)
         self.p: dict[int, _State] = {pid: _State() for pid in self.roster}
         self.t = 0.0
         self.started = False
-        self.outstanding: int | None = None
         self.totals: dict[str, int] = {}
         self.events = 0
+        self.lookahead = {k: float(v) for k, v in (lookahead or {}).items() if v > 0}
+        self.death_lag = self.lookahead.get(death_stream, 0.0)
+        self.parallel = parallel and bool(self.lookahead)
+
+    # -- reports ----------------------------------------------------------------------------
+
+    @property
+    def outstanding(self) -> int | None:
+        """A participant released and not yet reported back (the lowest id), or None."""
+        running = [p for p, s in self.p.items() if s.running is not None]
+        return min(running) if running else None
+
+    def running(self) -> list[int]:
+        """The participants released and not yet reported back."""
+        return sorted(p for p, s in self.p.items() if s.running is not None)
 
     def on_report(
-        self, host: str, pid: int, step: int, wake: float, wake_on, sent, done, prio, gone=False
+        self,
+        host: str,
+        pid: int,
+        step: int,
+        wake: float,
+        wake_on,
+        sent,
+        done,
+        prio,
+        gone=False,
+        subs=None,
+        pubs=None,
+        horizon=None,
     ):
         s = self.p.get(pid)
         if s is None or s.dead or step < s.step:
             return  # not rostered, dead (frozen), or stale
+        answered = s.running is not None and (int(step) >= s.released or bool(done) or gone)
+        at: Key = (s.running, s.priority, pid) if answered else (0.0, _START, pid)
         s.host, s.priority, s.step = host, int(prio), int(step)
         s.wake, s.wake_on = float(wake), tuple(wake_on)
+        if subs is not None:
+            s.subs = frozenset(subs)
+        if pubs is not None:
+            s.pubs = frozenset(pubs)
+        s.horizon = None if horizon is None else float(horizon)
         for stream, n in sent.items():
             old = s.sent.get(stream, 0)
             if n > old:
                 s.sent[stream] = n
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
+                ks, counts = s.history.setdefault(stream, ([], []))
+                if ks and ks[-1] >= at:
+                    at = ks[-1]  # a repeated report of sends already keyed: keep their key
+                ks.append(at)
+                counts.append(n)
         if gone:  # it left (a scheduled crash): dead, its counts frozen at this report
             s.dead, s.alive = True, False
-            if self.outstanding == pid:
-                self.outstanding = None
+            s.death = at if answered else (self.t, s.priority, pid)
+            s.running = None
             return
         s.done = s.done or bool(done)
-        if self.outstanding == pid and (s.step >= s.released or s.done):
-            self.outstanding = None  # answered (or gave up: a failed gate reports it done)
+        if answered:
+            s.running = None  # answered (or gave up: a failed gate reports it done)
 
     def on_alive(self, pid: int, alive: bool) -> None:
         s = self.p.get(pid)
@@ -106,8 +183,8 @@ class Schedule:
             s.alive = True
         elif not s.done and not s.dead:
             s.dead = True  # sent counts stay frozen at its last report
-            if self.outstanding == pid:
-                self.outstanding = None
+            s.death = (self.frontier(), s.priority, pid)
+            s.running = None
 
     def ready(self) -> bool:
         if not self.started:
@@ -118,43 +195,163 @@ class Schedule:
         """Rostered participants that have not joined yet (no token, or no first report)."""
         return sorted(p for p, s in self.p.items() if not s.dead and not (s.alive and s.step >= 0))
 
-    def _due(self, pid: int, s: _State) -> tuple[float, int, int]:
-        for stream in s.wake_on:
-            if self.totals.get(stream, 0) - s.sent.get(stream, 0) > s.seen.get(stream, 0):
-                return (self.t, s.priority, pid)
-        return (s.wake, s.priority, pid)
+    # -- decisions --------------------------------------------------------------------------
 
-    def next(self) -> Release | str | None:
-        """The next release, or an end reason (``"finished"``, ``"idle"``), or None (wait)."""
-        if not self.ready() or self.outstanding is not None:
-            return None
-        best = None
-        for pid, s in self.p.items():
-            if s.dead or s.done:
+    def _lat(self, stream: str) -> float:
+        return self.lookahead.get(stream, 0.0)
+
+    def _first_undelivered(self, pid: int, s: _State, stream: str) -> float:
+        """When the earliest frame on ``stream`` not yet given to ``pid`` becomes visible."""
+        best = math.inf
+        got = s.delivered.get(stream, {})
+        for q, qs in self.p.items():
+            if q == pid or qs.sent.get(stream, 0) <= got.get(q, 0):
                 continue
-            key = self._due(pid, s)
-            if best is None or key < best:
-                best = key
-        if best is None:
-            return "finished"
-        t, _, pid = best
-        if t == math.inf:
-            return "idle"
-        s = self.p[pid]
-        self.t = max(self.t, t)
-        s.released = s.step + 1
-        s.seen = {k: v - s.sent.get(k, 0) for k, v in self.totals.items()}
-        self.outstanding = pid
-        self.events += 1
-        if self.log is not None:
-            self.log.append((self.t, pid))
+            ks, counts = qs.history[stream]
+            i = bisect.bisect_right(counts, got.get(q, 0))
+            if i < len(ks):
+                best = min(best, ks[i][0] + self._lat(stream))
+        return best
+
+    def _due(self, pid: int, s: _State) -> Key:
+        t = s.wake
+        for stream in s.wake_on:
+            t = min(t, max(self._first_undelivered(pid, s, stream), self.t))
+        return (t, s.priority, pid)
+
+    def _next_send(self, q: int, qs: _State, exclude: int) -> Key:
+        """The earliest event at which ``q`` may still send (a lower bound), as seen by
+        ``exclude`` (whose own future frames come after its own event)."""
+        if qs.running is not None:
+            return (qs.running, qs.priority, q)
+        if qs.horizon is not None:
+            return (qs.horizon, qs.priority, q)
+        best: Key = (qs.wake, qs.priority, q)
+        for stream in qs.wake_on:  # woken by a frame: right after its sender's event
+            lat = self._lat(stream)
+            first = self._first_undelivered(q, qs, stream)
+            if first < math.inf:
+                best = min(best, (first, qs.priority, q) if lat else (first, -math.inf, q))
+            for r, rs in self.p.items():
+                if r in (q, exclude) or rs.dead or rs.done:
+                    continue
+                if rs.pubs is None or stream in rs.pubs:
+                    # A sender that may itself be woken early bounds nothing: use the earliest
+                    # event of anyone else (conservative; the simulator reports a horizon).
+                    k = (
+                        min(self._plain_next(u, us) for u, us in self.p.items()
+                            if u not in (q, exclude) and not (us.dead or us.done))
+                        if rs.wake_on and rs.horizon is None
+                        else self._plain_next(r, rs)
+                    )  # fmt: skip
+                    best = min(best, (k[0] + lat, qs.priority, q) if lat else k)
+        return best
+
+    def _plain_next(self, r: int, rs: _State) -> Key:
+        if rs.running is not None:
+            return (rs.running, rs.priority, r)
+        if rs.horizon is not None:
+            return (rs.horizon, rs.priority, r)
+        return (rs.wake, rs.priority, r)
+
+    def _safe(self, pid: int, s: _State, key: Key) -> bool:
+        for q, qs in self.p.items():
+            if q == pid or qs.dead or qs.done:
+                continue
+            # Unknown reads or sends depend on everything (as a stream of latency 0 would).
+            if s.subs is None and qs.pubs is None:
+                shared: set[str] = {"*"}
+            elif s.subs is None:
+                shared = set(qs.pubs)
+            elif qs.pubs is None:
+                shared = set(s.subs)
+            else:
+                shared = s.subs & qs.pubs
+            if not shared:
+                continue
+            nxt = self._next_send(q, qs, pid)
+            for stream in shared:
+                lat = self._lat(stream)
+                if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
+                    return False
+        return True
+
+    def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
         cut: dict[str, dict[int, int]] = {}
         for q, qs in self.p.items():
-            for stream, n in qs.sent.items():
+            for stream, (ks, counts) in qs.history.items():
+                if s.subs is not None and stream not in s.subs and q != pid:
+                    continue
+                lat = self._lat(stream)
+                if q == pid or lat == 0:
+                    # Without latency: everything sent before this release, in the order the
+                    # releases happened (a participant woken by a frame comes after its sender
+                    # even at a smaller key). Safety guarantees nobody is still owing it one.
+                    n = qs.sent.get(stream, 0)
+                else:
+                    i = bisect.bisect_right(ks, (key[0] - lat, math.inf, math.inf))
+                    n = counts[i - 1] if i else 0
                 if n:
                     cut.setdefault(stream, {})[q] = n
-        dead = tuple(sorted(q for q, qs in self.p.items() if qs.dead))
-        return Release(pid, s.host, self.t, s.released, cut, dead)
+        return cut
+
+    def frontier(self) -> float:
+        """The earliest time any live participant is at (running) or due at (blocked)."""
+        times = [
+            s.running if s.running is not None else s.wake
+            for s in self.p.values()
+            if not s.dead and not s.done
+        ]
+        return min(times, default=self.t)
+
+    def next(self) -> Release | str | None:
+        """The next release, or an end reason (``"finished"``, ``"idle"``), or None (wait).
+
+        Call it again after each release: with lookahead more than one may be safe at once.
+        """
+        if not self.ready() or (not self.parallel and self.running()):
+            return None  # without lookahead: one participant at a time, as a reference heap
+        cands = sorted(
+            self._due(p, s)
+            for p, s in self.p.items()
+            if not (s.dead or s.done or s.running is not None)
+        )
+        if not cands and not self.running():
+            return "finished"
+        if not cands or cands[0][0] == math.inf:
+            return None if self.running() else ("idle" if cands else "finished")
+        for key in cands:
+            if key[0] == math.inf:
+                break
+            pid = key[2]
+            s = self.p[pid]
+            if self._safe(pid, s, key):
+                return self._release(pid, s, key)
+            if not self.parallel:
+                break  # one at a time: only the earliest
+        return None
+
+    def _release(self, pid: int, s: _State, key: Key) -> Release:
+        t = key[0]
+        self.t = max(self.t, t)
+        s.released = s.step + 1
+        s.running = t
+        cut = self._cut(pid, s, key)
+        for stream, per in cut.items():
+            s.delivered.setdefault(stream, {}).update(per)
+        self.events += 1
+        if self.log is not None:
+            self.log.append((t, pid))
+        dead = tuple(
+            sorted(
+                q
+                for q, qs in self.p.items()
+                if qs.dead
+                and qs.death is not None
+                and (qs.death < key if self.death_lag == 0 else qs.death[0] + self.death_lag <= t)
+            )
+        )
+        return Release(pid, s.host, t, s.released, cut, dead)
 
 
 class VirtualCoordinator:
@@ -170,6 +367,9 @@ class VirtualCoordinator:
             (``transport.presence``): a hub restart makes tokens vanish and come back.
         on_death: called with ``(pid, virtual time)`` when a participant is declared dead
             (its token gone past the grace period, or its own "gone" report).
+        lookahead: latency per stream (s): participants that cannot owe each other a frame
+            within it run at once (see :class:`Schedule`); none: one at a time.
+        parallel: with lookahead, run safe participants at once (False: one at a time).
 
     Attributes:
         ended: a future resolved with the stats dict when the mission ends.
@@ -185,15 +385,16 @@ class VirtualCoordinator:
         record: bool = False,
         grace_s: float = DEFAULT_GRACE_S,
         on_death: Callable[[int, float], None] | None = None,
+        lookahead: dict[str, float] | None = None,
+        parallel: bool = True,
     ) -> None:
         self.bus = bus
         self.run_id = keys.validate_run_id(run)
-        self.schedule = Schedule(set(roster), record)
+        self.schedule = Schedule(set(roster), record, lookahead, parallel=parallel)
         self.resend_s = resend_s
         self.ended: asyncio.Future = asyncio.get_running_loop().create_future()
         self._ctl: dict[str, object] = {}
-        self._last: Release | None = None
-        self._last_sent = 0.0
+        self._last: dict[int, tuple[Release, float]] = {}  # outstanding releases, when sent
         self._owned: list = []
         self._t0 = 0.0
         self._t_start: float | None = None
@@ -339,21 +540,20 @@ class VirtualCoordinator:
             log.info("coordinator: participant %s's token went; waiting %g s", pid, self.grace_s)
 
     def _advance(self) -> None:
-        if self.ended.done():
-            return
-        nxt = self.schedule.next()
-        if nxt is None:
-            return
-        if isinstance(nxt, str):
-            self._finish(nxt)
-            return
-        if self._t_start is None:
-            self._t_start = time.perf_counter()
-        self._send(nxt)
+        # Every release that is safe now (one at a time without lookahead).
+        while not self.ended.done():
+            nxt = self.schedule.next()
+            if nxt is None:
+                return
+            if isinstance(nxt, str):
+                self._finish(nxt)
+                return
+            if self._t_start is None:
+                self._t_start = time.perf_counter()
+            self._send(nxt)
 
     def _send(self, rel: Release) -> None:
-        self._last = rel
-        self._last_sent = time.perf_counter()
+        self._last[rel.pid] = (rel, time.perf_counter())
         msg = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut, "dead": rel.dead}
         host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
         if host is not None:  # same process: skip Zenoh
@@ -374,13 +574,13 @@ class VirtualCoordinator:
             sch = self.schedule
             if not sch.started:
                 self._all.put(msgpack.packb({"sync": 1}))
-            elif (
-                sch.outstanding is not None
-                and self._last is not None
-                and self._last.pid == sch.outstanding
-                and time.perf_counter() - self._last_sent > self.resend_s
-            ):
-                self._send(self._last)  # lost release (or a slow gate: the host ignores dups)
+                continue
+            now = time.perf_counter()
+            for pid in sch.running():
+                last = self._last.get(pid)
+                stale = last is not None and now - last[1] > self.resend_s
+                if stale and last[0].step == sch.p[pid].released:
+                    self._send(last[0])  # lost, or a slow gate (the host ignores duplicates)
 
     def _finish(self, reason: str) -> None:
         if self.ended.done():

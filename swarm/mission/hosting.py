@@ -12,7 +12,7 @@ from typing import Any
 from agents.blas import pin_one_blas_thread
 from agents.brain.policy import Policy
 from agents.policies import make_policy
-from agents.robot import ROBOT_STREAMS, Robot
+from agents.robot import ROBOT_PUBLISHES, ROBOT_STREAMS, Robot
 from swarm.errors import PartLost
 from swarm.mission.spec import MissionSpec, robot_config
 from transport import keys
@@ -56,7 +56,8 @@ def build_robots(bus: Bus, host: ClockHost, spec: MissionSpec, ids: list[int]) -
     robots = []
     for i in ids:
         cfg = robot_config(spec, i)
-        robot = Robot(cfg, robot_policy(spec, i), host.participant(i, 1, ROBOT_STREAMS), bus)
+        participant = host.participant(i, 1, ROBOT_STREAMS, publishes=ROBOT_PUBLISHES)
+        robot = Robot(cfg, robot_policy(spec, i), participant, bus)
         robot.serve()
         robots.append(robot)
     return robots

@@ -125,7 +125,7 @@ async def run_mission(
             s,
             spec.run,
             bus,
-            host.participant(keys.SIM_ID, 0, SIM_STREAMS),
+            host.participant(keys.SIM_ID, 0, SIM_STREAMS, publishes=(keys.END_STREAM,)),
             crashes=spec.faults.crash_times(),
             snapshot_times=spec.snapshot_times,
         )
@@ -141,7 +141,12 @@ async def run_mission(
             None
             if wall
             else VirtualCoordinator(
-                bus, spec.run, set(roster), grace_s=where.grace_s, on_death=robot_died
+                bus,
+                spec.run,
+                set(roster),
+                grace_s=where.grace_s,
+                on_death=robot_died,
+                lookahead=spec.faults.lookahead(),
             )
         )
         barrier = StartBarrier(bus, spec.run, roster, spec.speed) if wall else None
