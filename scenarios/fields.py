@@ -13,6 +13,7 @@ tallest peak's centre).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -28,6 +29,13 @@ __all__ = ["FieldGrid", "GaussianMixtureField", "LocalMax"]
 # Multi-start grid for the maximisers: per axis. Peaks narrower than ~arena/GRID could hide
 # between grid nodes, so every peak centre inside (or clipped into) the arena is a start too.
 _GRID = 61
+CHUNK_TERMS = 1 << 17
+"""Most point-peak terms evaluated at once (each a few float64 temporaries: ~1 MB per array)."""
+MAX_STARTS = 128
+"""Most multi-start points refined. A field with many peaks has one start per peak centre (10,000
+peaks: 10,001 starts, 220 s of refinement); beyond this many only the highest starts (by field
+value) are refined, which keeps a 10,000-peak field's source to a few seconds. Fields with fewer
+starts (every built-in scenario) refine them all, exactly as before."""
 
 
 @dataclass(frozen=True)
@@ -138,15 +146,60 @@ class GaussianMixtureField:
     # --- evaluation ---------------------------------------------------------------------------
 
     def _terms(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Offsets ``d = x - c_i`` (..., k, 2) and weighted terms ``w_i(x)`` (..., k)."""
         p = np.asarray(points, dtype=float)
-        if p.shape[-1:] != (2,):
-            raise ValueError(f"points must have shape (..., 2) (got {p.shape})")
         d = p[..., None, :] - self.centers  # (..., k, 2)
         w = self.amplitudes * np.exp(-np.einsum("...j,...j->...", d, d) * self._inv2s2)  # (..., k)
         return d, w
 
+    def _chunked(self, points: np.ndarray, kernel, tail: tuple[int, ...]) -> np.ndarray:
+        """``kernel`` over ``points`` (..., 2) in row chunks of at most ``CHUNK_TERMS`` terms.
+
+        Every point is computed exactly as in one pass (the chunks split points, never peaks),
+        so results do not depend on the chunk size; only the memory does: a few arrays of
+        ``CHUNK_TERMS`` floats instead of points x peaks.
+        """
+        p = np.asarray(points, dtype=float)
+        if p.shape[-1:] != (2,):
+            raise ValueError(f"points must have shape (..., 2) (got {p.shape})")
+        lead = p.shape[:-1]
+        rows = max(1, CHUNK_TERMS // len(self.amplitudes))
+        if math.prod(lead) <= rows:
+            return kernel(p)  # one pass, in the caller's shape
+        flat = p.reshape(-1, 2)
+        out = np.empty((len(flat), *tail))
+        for start in range(0, len(flat), rows):
+            out[start : start + rows] = kernel(flat[start : start + rows])
+        return out.reshape(lead + tail)
+
+    def _value_kernel(self, p: np.ndarray) -> np.ndarray:
+        # The same arithmetic as ``_terms`` (d_x^2 + d_y^2, times -1/(2 sigma^2), exp, times a,
+        # summed), bit for bit, without the (..., k, 2) offsets array: ~5x faster.
+        r2 = p[..., 0, None] - self.centers[:, 0]
+        r2 *= r2
+        dy = p[..., 1, None] - self.centers[:, 1]
+        dy *= dy
+        r2 += dy
+        r2 *= -self._inv2s2
+        np.exp(r2, out=r2)
+        r2 *= self.amplitudes
+        return r2.sum(axis=-1)
+
+    def _gradient_kernel(self, p: np.ndarray) -> np.ndarray:
+        d, w = self._terms(p)
+        return -np.einsum("...k,...kj->...j", w * (2.0 * self._inv2s2), d)
+
+    def _hessian_kernel(self, p: np.ndarray) -> np.ndarray:
+        d, w = self._terms(p)
+        s2 = 2.0 * self._inv2s2  # 1 / sigma^2
+        outer = np.einsum("...k,...ki,...kj->...ij", w * s2**2, d, d)
+        return outer - np.einsum("...k->...", w * s2)[..., None, None] * np.eye(2)
+
     def value(self, points: np.ndarray) -> np.ndarray:
         """The field at ``points``.
+
+        Memory stays bounded whatever the number of peaks: points are taken in chunks of at
+        most ``CHUNK_TERMS`` point-peak terms.
 
         Args:
             points: shape ``(..., 2)``, e.g. ``(n, 2)``.
@@ -157,8 +210,7 @@ class GaussianMixtureField:
         Raises:
             ValueError: the last axis is not of length 2.
         """
-        _, w = self._terms(points)
-        return w.sum(axis=-1)
+        return self._chunked(points, self._value_kernel, ())
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """Same as :meth:`value`."""
@@ -172,9 +224,11 @@ class GaussianMixtureField:
 
         Returns:
             Shape ``(..., 2)``.
+
+        Raises:
+            ValueError: the last axis is not of length 2.
         """
-        d, w = self._terms(points)
-        return -np.einsum("...k,...kj->...j", w * (2.0 * self._inv2s2), d)
+        return self._chunked(points, self._gradient_kernel, (2,))
 
     def hessian(self, points: np.ndarray) -> np.ndarray:
         """The analytic Hessian ``sum_i w_i / sigma_i^2 (d d^T / sigma_i^2 - I)``, ``d = x - c_i``.
@@ -184,11 +238,11 @@ class GaussianMixtureField:
 
         Returns:
             Shape ``(..., 2, 2)``.
+
+        Raises:
+            ValueError: the last axis is not of length 2.
         """
-        d, w = self._terms(points)
-        s2 = 2.0 * self._inv2s2  # 1 / sigma^2
-        outer = np.einsum("...k,...ki,...kj->...ij", w * s2**2, d, d)
-        return outer - np.einsum("...k->...", w * s2)[..., None, None] * np.eye(2)
+        return self._chunked(points, self._hessian_kernel, (2, 2))
 
     def grid(self, nx: int, ny: int | None = None) -> FieldGrid:
         """Sample the field on an ``nx`` by ``ny`` grid spanning the arena, edges included.
@@ -219,7 +273,10 @@ class GaussianMixtureField:
         Multi-start: every node of a 61 x 61 grid that is no lower than its 8 neighbours, and
         every peak centre clipped into the arena, is refined by L-BFGS-B with the box bounds
         and the analytic gradient, then polished by Newton steps where the Hessian is negative
-        definite. The best refined point wins. Computed once and cached.
+        definite. The best refined point wins. Computed once and cached. With more than
+        ``MAX_STARTS`` starts (fields of more than about a hundred peaks) only the
+        ``MAX_STARTS`` highest are refined: the source is then the best maximum reached from
+        them (a start's climb ends at least as high as it began).
 
         Returns:
             ``(location, value)``: location shape (2,) in metres, value the field there.
@@ -230,9 +287,11 @@ class GaussianMixtureField:
     def local_maxima(self, tol: float = 1e-4) -> list[tuple[np.ndarray, float]]:
         """Every strict local maximum of the field over the closed arena, highest first.
 
-        Candidates come from the same multi-start refinement as :meth:`global_source`, are
-        merged when closer than ``tol`` metres, and are kept only if they pass the second-order
-        test for a box-constrained maximum. With ``g`` the gradient and ``H`` the Hessian there:
+        Candidates come from the same multi-start refinement as :meth:`global_source` (so a
+        field with more than ``MAX_STARTS`` starts lists the maxima reached from its highest
+        ones, not necessarily all), are merged when closer than ``tol`` metres, and are kept
+        only if they pass the second-order test for a box-constrained maximum. With ``g`` the
+        gradient and ``H`` the Hessian there:
 
         - a coordinate at a bound is *active* if ``g`` points outward across that bound
           (strictly, beyond a tiny tolerance) — the field would still grow outside the arena;
@@ -281,7 +340,11 @@ class GaussianMixtureField:
         box = list(map(tuple, self.bounds))
         scale = float(self.amplitudes.max())
         out = []
-        for x0 in self._starts():
+        starts = self._starts()
+        if len(starts) > MAX_STARTS:
+            # The highest first; a stable sort keeps the choice deterministic on ties.
+            starts = starts[np.argsort(-self.value(starts), kind="stable")[:MAX_STARTS]]
+        for x0 in starts:
             res = minimize(
                 lambda x: (-self.value(x) / scale, -self.gradient(x) / scale),
                 x0,
