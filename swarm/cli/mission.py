@@ -1,4 +1,10 @@
-"""``swarm run``, ``sim``, ``agents`` and ``hub``: one mission, here or across machines."""
+"""``swarm run``, ``sim``, ``agents``, ``hub`` (and ``certs``): one mission, here or across
+machines.
+
+Every mission command builds its spec and checks its output folder before any work starts
+(``--dry-run`` stops there and prints the spec), records where its result comes from
+(``provenance``), and prints the ``--json`` result even when writing the files fails.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from swarm.cli import security
 from swarm.cli.argtypes import (
     FRACTION,
     ID_RANGE,
@@ -20,9 +27,9 @@ from swarm.cli.argtypes import (
     TIMES,
     parse_params,
 )
-from swarm.errors import UsageError
+from swarm.errors import RunFailed, UsageError
 
-__all__ = ["COMMANDS", "add_parsers", "mission_spec"]
+__all__ = ["COMMANDS", "add_parsers", "mission_spec", "spec_summary"]
 
 
 def _mission_options(p: argparse.ArgumentParser, *, count_flag: str = "--robots") -> None:
@@ -62,30 +69,59 @@ def _snapshot_option(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _out_options(p: argparse.ArgumentParser, plot_help: str = "") -> None:
+    p.add_argument(
+        "--out", type=Path, help="write result.json, scenario.toml, legs.csv, messages.csv here"
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="use a non-empty --out: an earlier run's files there are removed first",
+    )
+    p.add_argument("--plot", action="store_true", help=plot_help or "also write the figures")
+
+
 def add_parsers(sub: Any) -> None:
-    """Add ``run``, ``sim``, ``agents`` and ``hub`` to the CLI's subparsers."""
+    """Add ``run``, ``sim``, ``agents``, ``hub`` and ``certs`` to the CLI's subparsers."""
     run = sub.add_parser("run", help="run one mission")
     _mission_options(run)
     run.add_argument(
         "--processes", type=NONNEG_INT, default=0, help="worker processes (0: all in this one)"
     )
-    run.add_argument("--out", type=Path, help="write result.json, legs.csv, messages.csv here")
-    run.add_argument("--plot", action="store_true", help="also write snapshot.png and mission.gif")
+    _out_options(
+        run,
+        "also write snapshot.png and mission.gif (default --out: "
+        "runs/<scenario>-<policy>-n<robots>-seed<S>-<run>)",
+    )
     _snapshot_option(run)
     run.add_argument("--json", action="store_true", help="print the result as one JSON object")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--dry-run",
+        dest="dry_run",
+        action="store_true",
+        help="check everything a run checks (spec, --out, certificates), print the spec, stop",
+    )
+    security.add_tls_options(run)
 
     hub = sub.add_parser("hub", help="run a Zenoh hub (router) for missions across machines")
-    hub.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
+    hub.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="where to listen (repeatable; default tcp/127.0.0.1:7447, tls/... with --tls)",
+    )
+    security.add_hub_options(hub)
 
     sim = sub.add_parser("sim", help="simulator + clock coordinator of a mission across machines")
     _mission_options(sim)
     sim.add_argument("--connect", action="append", required=True, metavar="ENDPOINT")
     sim.add_argument("--run", dest="run_id", required=True, help="run id shared with the agents")
-    sim.add_argument("--out", type=Path)
-    sim.add_argument("--plot", action="store_true")
+    _out_options(sim)
     _snapshot_option(sim)
     sim.add_argument("--json", action="store_true")
+    security.add_client_options(sim, default_role="sim")
 
     agents = sub.add_parser("agents", help="host robots of a mission across machines")
     _mission_options(agents, count_flag="--swarm-size")
@@ -94,6 +130,9 @@ def add_parsers(sub: Any) -> None:
     agents.add_argument(
         "--robots", dest="ids", type=ID_RANGE, required=True, help="robot ids, e.g. 0-4"
     )
+    security.add_client_options(agents, default_role=None)
+
+    security.add_parsers(sub)
 
 
 def mission_spec(args: argparse.Namespace, run_id: str | None = None):
@@ -184,77 +223,180 @@ def _summary(result) -> None:
     Console().print(table)
 
 
+def _command(args: argparse.Namespace) -> list[str] | None:
+    """This process's command line (``["swarm", "run", ...]``) if it was started as one."""
+    if sys.argv[1:2] == [args.command]:
+        return ["swarm", *sys.argv[1:]]
+    return None
+
+
+def _prepare_out(args: argparse.Namespace, out_dir: Path | None) -> None:
+    """Check ``out_dir`` before the mission (exit 2 if unusable); with ``--force`` and not
+    ``--dry-run``, remove an earlier run's files from it."""
+    from swarm.mission.outputs import check_out_dir, clear_out_dir
+
+    if out_dir is None:
+        if getattr(args, "force", False):
+            raise UsageError("--force goes with --out (or --plot): there is no folder to replace")
+        return
+    check_out_dir(out_dir, force=args.force)
+    if args.force and not getattr(args, "dry_run", False):
+        for p in clear_out_dir(out_dir):
+            print(f"removed {p}", file=sys.stderr)
+
+
 def _finish(outcome, args: argparse.Namespace, out_dir: Path | None) -> int:
     from swarm.mission.outputs import write_outputs
-    from swarm.mission.result import assemble_result
+    from swarm.mission.result import assemble_result, provenance
 
-    result = assemble_result(outcome)
+    result = assemble_result(outcome, provenance=provenance(outcome.spec, _command(args)))
+    failure: OSError | None = None
     if out_dir is not None:
-        for p in write_outputs(outcome, result, out_dir, plot=args.plot):
-            print(f"wrote {p}", file=sys.stderr)
+        try:
+            for p in write_outputs(outcome, result, out_dir, plot=args.plot):
+                print(f"wrote {p}", file=sys.stderr)
+        except OSError as exc:
+            failure = exc
+    # The result is printed whatever happened to the files: the mission itself ran.
     if args.json:
-        print(json.dumps(result.model_dump(mode="json")))
+        print(json.dumps(result.model_dump(mode="json")), flush=True)
     else:
         _summary(result)
+    if failure is not None:
+        where = failure.filename or out_dir
+        raise RunFailed(
+            f"the mission ran, but its files could not be written to {out_dir} ({where}: "
+            f"{failure.strerror or failure}); the result was printed"
+            + ("" if args.json else " above")
+        )
     return 0
 
 
+def spec_summary(spec, *, processes: int = 0, out: Path | None = None) -> dict[str, Any]:
+    """What a mission would run, as printed by ``swarm run --dry-run``: the spec's settings,
+    the policy parameters in effect and the scenario's digest (as ``provenance`` records)."""
+    from swarm.mission.result import provenance
+
+    s = spec.scenario
+    prov = provenance(spec)
+    return {
+        "run_id": spec.run,
+        "scenario": s.name,
+        "scenario_sha256": prov["scenario_sha256"],
+        "policy": s.policy.name,
+        "params": prov["params"],
+        "robots": s.robots.count,
+        "seed": s.seed,
+        "t_max_s": s.mission.t_max,
+        "clock": spec.clock,
+        "speed": spec.speed,
+        "faults": spec.faults.model_dump(mode="json", exclude_defaults=True),
+        "snapshot_times": list(spec.snapshot_times),
+        "processes": processes,
+        "out": None if out is None else str(out),
+        "version": prov["version"],
+        "git_commit": prov["git_commit"],
+    }
+
+
+def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(summary))
+        return
+    for k, v in summary.items():
+        print(f"{k}: {json.dumps(v) if isinstance(v, dict | list) else v}")
+
+
+def _tls_hint(exc: Exception, args: argparse.Namespace) -> Exception:
+    """A HubUnreachable with what to check when the client has certificates."""
+    from transport.errors import HubUnreachable
+
+    if isinstance(exc, HubUnreachable) and getattr(args, "tls", None) is not None:
+        return HubUnreachable(
+            f"{exc}; with --tls also check that the hub runs with --tls, that this "
+            f"certificate ({args.role}) comes from the hub's CA, and that the hub's "
+            "certificate names the address dialled ('swarm certs init --host ADDRESS')"
+        )
+    return exc
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    from swarm.mission.outputs import default_out_dir
     from swarm.mission.runner import run_mission
 
     spec = mission_spec(args)
     out_dir = args.out
     if args.plot and out_dir is None:
-        out_dir = Path("runs") / f"{spec.scenario.name}-seed{spec.scenario.seed}"
+        out_dir = default_out_dir(spec)
+    placement = security.run_placement(args, spec.scenario.robots.count)
+    _prepare_out(args, out_dir)
+    if args.dry_run:
+        _print_summary(spec_summary(spec, processes=args.processes, out=out_dir), args.json)
+        return 0
+    where = placement if placement is not None else args.processes
     progress, update = _progress_bar(spec.scenario.mission.t_max, not args.quiet)
     with progress:
-        outcome = run_async(run_mission(spec, args.processes, progress=update, on_start=_announce))
+        outcome = run_async(run_mission(spec, where, progress=update, on_start=_announce))
     return _finish(outcome, args, out_dir)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from swarm.mission.placement import External
     from swarm.mission.runner import run_mission
-    from transport.bus import BusConfig
 
     spec = mission_spec(args, run_id=args.run_id)
+    role = args.role or "sim"
+    args.role = role
+    config = security.client_config(args, args.connect, role)
+    _prepare_out(args, args.out)
 
     def announce(run_id: str, endpoints: list[str]) -> None:
         _announce(run_id, endpoints)
         print(f"simulator: waiting for {spec.scenario.robots.count} robots", file=sys.stderr)
 
-    outcome = run_async(
-        run_mission(spec, External(BusConfig.client(args.connect)), on_start=announce)
-    )
+    try:
+        outcome = run_async(run_mission(spec, External(config), on_start=announce))
+    except Exception as exc:
+        raise _tls_hint(exc, args) from exc.__cause__
     return _finish(outcome, args, args.out)
 
 
 def cmd_agents(args: argparse.Namespace) -> int:
-    from swarm.mission.hosting import host_robots
-    from transport.bus import Bus, BusConfig
+    from swarm.mission.secure import host_robots_as
+    from transport.bus import Bus
 
     spec = mission_spec(args, run_id=args.run_id)
     n = spec.scenario.robots.count
     bad = [i for i in args.ids if i >= n]
     if bad:
         raise UsageError(f"--robots {bad} are not in a swarm of {n} (ids 0..{n - 1})")
+    role = args.role
+    if args.tls is not None:
+        role = security.agents_role(args.tls, args.ids, args.role)
+        args.role = role
+    config = security.client_config(args, args.connect, role)
 
     async def main() -> None:
-        async with await Bus.open(BusConfig.client(args.connect)) as bus:
-            await host_robots(bus, spec, args.ids)
+        async with await Bus.open(config) as bus:
+            await host_robots_as(bus, spec, args.ids)
 
-    run_async(main())
+    try:
+        run_async(main())
+    except Exception as exc:
+        raise _tls_hint(exc, args) from exc.__cause__
     return 0
 
 
 def cmd_hub(args: argparse.Namespace) -> int:
-    from transport.bus import Bus, BusConfig
+    from transport.bus import Bus
 
-    listen = args.listen or ["tcp/127.0.0.1:7447"]
+    config = security.hub_config(args, args.listen)
 
     async def main() -> None:
-        async with await Bus.open(BusConfig.hub(listen)) as bus:
+        async with await Bus.open(config) as bus:
             print(f"hub listening on {', '.join(bus.locators)} (Ctrl-C to stop)", file=sys.stderr)
+            if config.access_control is not None:
+                print(f"hub: access control from {args.tls}/roles.json", file=sys.stderr)
             await asyncio.Event().wait()
 
     with contextlib.suppress(KeyboardInterrupt):
@@ -275,4 +417,5 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "sim": cmd_sim,
     "agents": cmd_agents,
     "hub": cmd_hub,
+    **security.COMMANDS,
 }

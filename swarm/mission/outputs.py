@@ -1,17 +1,120 @@
-"""Files a mission writes with ``--out DIR``: result.json, legs.csv, messages.csv, snapshots.json
-(with ``--snapshot-at``), figures."""
+"""Files a mission writes with ``--out DIR``: result.json, scenario.toml, legs.csv, messages.csv,
+snapshots.json (with ``--snapshot-at``), figures.
+
+A run folder holds one run: :func:`check_out_dir` refuses a non-empty folder (unless forced) and
+one that cannot be written, before the mission starts; :func:`clear_out_dir` removes an earlier
+run's files (only ours: :data:`OUR_FILES`) so that none of its figures stays beside the new
+result.
+"""
 
 from __future__ import annotations
 
 import csv
+import fnmatch
 import json
+import os
+import tempfile
 from pathlib import Path
 
+from swarm.errors import OutputError
 from swarm.mission.result import MissionResult
 from swarm.mission.runner import MissionOutcome
+from swarm.mission.spec import MissionSpec
 from transport.messages import EVENT_COLUMNS
 
-__all__ = ["snapshot_summary", "write_outputs"]
+__all__ = [
+    "OUR_FILES",
+    "check_out_dir",
+    "clear_out_dir",
+    "default_out_dir",
+    "snapshot_summary",
+    "write_outputs",
+]
+
+OUR_FILES = (
+    "result.json",
+    "scenario.toml",
+    "legs.csv",
+    "messages.csv",
+    "snapshots.json",
+    "snapshot.png",
+    "snapshot_t*.png",
+    "mission.gif",
+)
+"""The names (glob patterns) of the files a mission writes into its folder."""
+
+
+def default_out_dir(spec: MissionSpec, root: Path = Path("runs")) -> Path:
+    """``runs/<scenario>-<policy>-n<robots>-seed<S>-<run suffix>``: unique per run.
+
+    The suffix is the run id's last chunk (the random part of a generated id), so two runs of
+    one setting never share a folder, and the name says what ran.
+    """
+    s = spec.scenario
+    suffix = spec.run.rsplit("-", 1)[-1]
+    return root / f"{s.name}-{s.policy.name}-n{s.robots.count}-seed{s.seed}-{suffix}"
+
+
+def _ours(name: str) -> bool:
+    return any(fnmatch.fnmatchcase(name, pattern) for pattern in OUR_FILES)
+
+
+def _probe(directory: Path, out: Path) -> None:
+    try:
+        fd, name = tempfile.mkstemp(dir=directory, prefix=".swarm-probe-")
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise OutputError(
+            f"output directory {out}: cannot write in {directory} ({exc.strerror or exc})"
+        ) from None
+
+
+def check_out_dir(out: Path, *, force: bool = False) -> None:
+    """Refuse an output folder the mission could not use, before it starts; changes nothing.
+
+    Args:
+        out: the folder (it may not exist yet).
+        force: accept a non-empty folder (its files of an earlier run are replaced).
+
+    Raises:
+        OutputError: ``out`` is not a directory, is not empty (without ``force``), or cannot be
+            created or written.
+    """
+    out = Path(out)
+    if out.exists() or out.is_symlink():
+        if not out.is_dir():
+            raise OutputError(f"output directory {out} exists and is not a directory")
+        if not force:
+            names = sorted(p.name for p in out.iterdir())
+            if names:
+                shown = ", ".join(names[:4]) + (", ..." if len(names) > 4 else "")
+                raise OutputError(
+                    f"output directory {out} is not empty ({shown}); pass --force to replace "
+                    "an earlier run's files there, or choose another --out"
+                )
+        _probe(out, out)
+        return
+    parent = out.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"output directory {out} cannot be created: {parent} is not a directory")
+    _probe(parent, out)
+
+
+def clear_out_dir(out: Path) -> list[Path]:
+    """Remove an earlier run's files from ``out`` (only :data:`OUR_FILES`); returns them."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    removed = []
+    for p in sorted(out.iterdir()):
+        if _ours(p.name) and (p.is_file() or p.is_symlink()):
+            p.unlink()
+            removed.append(p)
+    return removed
+
 
 LEG_COLUMNS = ["robot", "leg", "t_start_s", "t_end_s", "x0_m", "y0_m", "x1_m", "y1_m"]
 MESSAGE_COLUMNS = list(EVENT_COLUMNS)
@@ -20,12 +123,27 @@ MESSAGE_COLUMNS = list(EVENT_COLUMNS)
 def write_outputs(
     out: MissionOutcome, result: MissionResult, out_dir: Path, *, plot: bool = False
 ) -> list[Path]:
-    """Write the mission's files into ``out_dir`` (created); returns the paths written."""
+    """Write the mission's files into ``out_dir`` (created); returns the paths written.
+
+    Raises:
+        OSError: a file could not be written (the caller still has ``result``).
+    """
+    from scenarios import dumps_scenario
+
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     path = out_dir / "result.json"
     path.write_text(json.dumps(result.model_dump(mode="json"), indent=2) + "\n")
     written.append(path)
+
+    try:
+        scenario_text = dumps_scenario(out.spec.scenario)
+    except TypeError:  # a fault value TOML cannot express (only from the Python API)
+        scenario_text = None
+    if scenario_text is not None:
+        path = out_dir / "scenario.toml"
+        path.write_text(scenario_text)
+        written.append(path)
 
     path = out_dir / "legs.csv"
     with path.open("w", newline="") as fh:

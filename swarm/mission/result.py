@@ -6,7 +6,9 @@ wall-time fields listed in ``WALL_TIME_FIELDS``, whatever the number of processe
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections.abc import Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
@@ -14,7 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from swarm.mission.runner import MissionOutcome
-from swarm.mission.spec import policy_param
+from swarm.mission.spec import MissionSpec, policy_param
 from transport.codec import Codec, bytes_per_observation
 
 __all__ = [
@@ -24,14 +26,16 @@ __all__ = [
     "MissionResult",
     "assemble_result",
     "package_version",
+    "provenance",
 ]
 
 WALL_TIME_FIELDS = frozenset(
     {"wall_time_s", "startup_s", "decision_ms_p50", "decision_ms_p95", "events_per_s"}
 )
 """Fields measured in wall time: they differ between two runs of one seeded mission."""
-RUN_IDENTITY_FIELDS = frozenset({"run_id", "endpoints", "placement"})
-"""Which run this was and where it ran: unique per run, and never part of the outcome."""
+RUN_IDENTITY_FIELDS = frozenset({"run_id", "endpoints", "placement", "provenance"})
+"""Which run this was, where it ran and how it was started: unique per run, never part of the
+outcome."""
 VARYING_FIELDS = WALL_TIME_FIELDS | RUN_IDENTITY_FIELDS
 """Everything :meth:`MissionResult.comparable` leaves out."""
 
@@ -93,10 +97,44 @@ class MissionResult(BaseModel):
     run_id: str = ""
     endpoints: list[str] = []
     placement: str = "in-process"
+    provenance: dict[str, Any] | None = None
 
     def comparable(self) -> dict[str, Any]:
         """The fields that must repeat exactly for a seeded mission (``VARYING_FIELDS`` out)."""
         return {k: v for k, v in self.model_dump().items() if k not in VARYING_FIELDS}
+
+
+def provenance(spec: MissionSpec, command: Sequence[str] | None = None) -> dict[str, Any]:
+    """Where a result comes from: enough to run the same mission again and to tell code apart.
+
+    Args:
+        spec: the mission as run.
+        command: the command line as run (``["swarm", "run", ...]``), if known.
+
+    Returns:
+        ``command`` (or None), ``params`` (the policy's parameters in effect: the scenario's
+        ``[policy.params]`` over the policy's defaults), ``scenario_sha256`` (of the canonical
+        TOML of the scenario as run, :func:`scenarios.dumps_scenario`; None if it has no TOML
+        form), ``version``, ``git_commit`` and ``git_dirty`` (None outside a git checkout).
+    """
+    from agents.policies import get_policy
+    from scenarios import dumps_scenario
+    from swarm.sweep.execute import source_revision
+
+    s = spec.scenario
+    try:
+        digest: str | None = hashlib.sha256(dumps_scenario(s).encode()).hexdigest()
+    except TypeError:  # a fault value TOML cannot express (only from the Python API)
+        digest = None
+    revision = source_revision()
+    return {
+        "command": list(command) if command is not None else None,
+        "params": {**get_policy(s.policy.name).params, **s.policy.params},
+        "scenario_sha256": digest,
+        "version": package_version(),
+        "git_commit": revision["commit"] if revision else None,
+        "git_dirty": revision["dirty"] if revision else None,
+    }
 
 
 def _float_or_none(x: Any) -> float | None:
@@ -107,12 +145,21 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
 
-def assemble_result(out: MissionOutcome, processes: int | None = None) -> MissionResult:
+def assemble_result(
+    out: MissionOutcome,
+    processes: int | None = None,
+    *,
+    provenance: Mapping[str, Any] | None = None,
+) -> MissionResult:
     """Build the result record from a mission outcome.
 
     Args:
         out: the outcome.
         processes: the worker-process count to record (default: the outcome's placement's).
+        provenance: recorded as is (see :func:`provenance`); None leaves the field empty.
+
+    Returns:
+        The record.
     """
     if processes is None:
         processes = out.processes
@@ -186,4 +233,5 @@ def assemble_result(out: MissionOutcome, processes: int | None = None) -> Missio
         run_id=spec.run,
         endpoints=list(out.endpoints),
         placement=out.placement,
+        provenance=dict(provenance) if provenance is not None else None,
     )

@@ -111,7 +111,9 @@ def build_mission_spec(
         ScenarioError: the scenario or an override is invalid.
         ConfigError: a fault setting is invalid.
         PolicyError: an unknown policy or a bad policy parameter.
-        MissionSpecError: the options contradict each other (e.g. snapshots on the wall clock).
+        MissionSpecError: the options contradict each other (e.g. snapshots on the wall clock,
+            a crash of a robot the swarm does not have, a crash at or after ``t_max``, or an
+            arena too large for the compact codec's 16-bit positions).
     """
     from scenarios import load_scenario
     from swarm.mission.hosting import robot_policy
@@ -139,6 +141,8 @@ def build_mission_spec(
         raise MissionSpecError(
             f"--snapshot-at: {times} not before the time limit t_max = {limit:g} s"
         )
+    _check_crashes(fault_config, chosen.robots.count, limit)
+    _check_resolution(chosen)
     spec = MissionSpec(
         scenario=chosen,
         run=run_id or MissionSpec.new_run_id(chosen),
@@ -153,6 +157,54 @@ def build_mission_spec(
         where = base.name if isinstance(scenario, Scenario) else str(scenario)
         raise PolicyError(f"{where}: {exc}") from None
     return spec
+
+
+POSITION_CODES = 65535
+"""Steps of a compact-codec position code across the arena (``transport.codec``: uint16)."""
+RESOLUTION_MARGIN = 4.0
+"""A position code step must be at most 1/4 of epsilon and of the sample spacing, so that a
+shared position is off by at most 1/8 of either (0.7 mm steps on the 48 m arena, 37 µm on 2.4 m)."""
+
+
+def _check_resolution(scenario: Scenario) -> None:
+    """Refuse an arena the compact codec cannot represent at the mission's scales.
+
+    Peers receive observations with positions quantised to 16 bits over the arena (a 48 m arena:
+    0.7 mm steps). On a huge arena the steps outgrow the success radius and the spacing of
+    samples, and every shared observation lands on a few codes (a 1e9 m arena rounds all of
+    them to the same point), so the swarm's shared map is meaningless.
+    """
+    spans = [float(hi - lo) for lo, hi in scenario.arena.bounds]
+    step = max(spans) / POSITION_CODES
+    eps = float(scenario.mission.epsilon)
+    spacing = float(scenario.robots.speed) / float(scenario.robots.sample_rate)
+    finest = min(eps, spacing)
+    if step * RESOLUTION_MARGIN > finest:
+        widest = finest / RESOLUTION_MARGIN * POSITION_CODES
+        raise MissionSpecError(
+            f"{scenario.name}: the arena ({spans[0]:g} x {spans[1]:g} m) is too large for the "
+            f"compact codec: positions travel as 16-bit codes over the arena, {step:.3g} m "
+            f"apart, and that step must be at most 1/{RESOLUTION_MARGIN:g} of mission.epsilon "
+            f"({eps:g} m) and of the sample spacing robots.speed / robots.sample_rate "
+            f"({spacing:.3g} m); make the arena at most {widest:.4g} m across, or raise "
+            "epsilon and the spacing"
+        )
+
+
+def _check_crashes(faults: FaultConfig, n: int, t_max: float) -> None:
+    """Refuse crashes that cannot happen: of a robot the swarm does not have, or at or after
+    the time limit (the mission is over by then)."""
+    for c in faults.crashes:
+        where = f"crash={c.robot}@{c.t:g}"
+        if c.robot >= n:
+            raise MissionSpecError(
+                f"{where}: there is no robot {c.robot} in a swarm of {n} (ids 0..{n - 1})"
+            )
+        if c.t >= t_max:
+            raise MissionSpecError(
+                f"{where}: at or after the time limit t_max = {t_max:g} s, so robot {c.robot} "
+                "would never crash; crash it earlier or raise --t-max"
+            )
 
 
 def policy_param(scenario: Scenario, name: str) -> Any:

@@ -102,6 +102,7 @@ RESULT_COLUMNS = (
     "run_id",
     "endpoints",
     "placement",
+    "provenance",
 )
 """The fields of :class:`swarm.mission.MissionResult`, in its order (empty in a failed row)."""
 
@@ -115,6 +116,7 @@ _STRING_COLUMNS = frozenset(
 _JSON_COLUMNS = frozenset(
     {"spec_faults", "spec_params", "source", "mapping_rmse_per_robot", "decisions"}
     | {"distance_per_robot_m", "dropped_by_cause", "lost_robots", "faults", "endpoints"}
+    | {"provenance"}
 )
 
 
