@@ -20,11 +20,13 @@ Anything else is dropped silently by the hub. ``docs/security.md`` has the threa
 rules only act at the hub, on its remote sessions: the hub's own session (``swarm run
 --processes``, whose hub is the runner) is not filtered.
 
-Zenoh's message kinds (measured on eclipse-zenoh 1.10): a publisher needs ``put`` ingress; a
-subscriber ``declare_subscriber`` ingress and ``put`` egress; a querier ``query`` ingress and
-``reply`` egress; a queryable ``declare_queryable`` ingress, ``query`` egress and ``reply``
-ingress; a liveliness token ``liveliness_token`` ingress; a liveliness watcher
-``liveliness_token`` egress, ``declare_liveliness_subscriber`` and ``liveliness_query`` ingress.
+Zenoh's message kinds (measured on eclipse-zenoh 1.10): a publisher needs ``put`` ingress, and a
+declared publisher also ``declare_subscriber`` egress on the subscriptions it feeds (it learns of
+them to filter on the writer's side: without it, it never sends); a subscriber
+``declare_subscriber`` ingress and ``put`` egress; a querier ``query`` ingress and ``reply``
+egress; a queryable ``declare_queryable`` ingress, ``query`` egress and ``reply`` ingress; a
+liveliness token ``liveliness_token`` ingress; a liveliness watcher ``liveliness_token`` egress,
+``declare_liveliness_subscriber`` and ``liveliness_query`` ingress.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ ANY_RUN = "swarm/*"
 """The key prefix rules use: every run id (one key chunk)."""
 
 _PUBLISH = (("put",), ("ingress",))
+_SEE_SUBSCRIBERS = (("declare_subscriber",), ("egress",))
 _SUBSCRIBE = [(("declare_subscriber",), ("ingress",)), (("put",), ("egress",))]
 _ASK = [(("query",), ("ingress",)), (("reply",), ("egress",))]
 _SERVE = [(("declare_queryable", "reply"), ("ingress",)), (("query",), ("egress",))]
@@ -89,8 +92,15 @@ def role_grants(kind: str, name: str, robots: Sequence[int] = ()) -> list[Grant]
         publish = [_k(end, sim), _k("clock", "ctl", "**"), _k("clock", "end"), own_rep]
         publish.append(_k("ctl", "shutdown"))
         subscribe = [_k(leg, "*"), _k("clock", "rep", "**"), *clock_in]
+        audience = [
+            _k(end, "*"),
+            _k("clock", "ctl", "**"),
+            _k("clock", "end"),
+            _k("ctl", "shutdown"),
+        ]
         return [
             (*_PUBLISH, tuple(publish)),
+            (*_SEE_SUBSCRIBERS, (*audience, _k("clock", "rep", "**"))),
             *_grants(_SUBSCRIBE, subscribe),
             *_grants(_SERVE, [_k("sim", "field")]),
             *_grants(_ASK, [_k("robot", "*", "knowledge"), _k("robot", "*", "report")]),
@@ -107,6 +117,7 @@ def role_grants(kind: str, name: str, robots: Sequence[int] = ()) -> list[Grant]
         subscribe = [_k(radio, "*"), _k(end, "*"), *clock_in, _k("ctl", "shutdown")]
         return [
             (*_PUBLISH, tuple(publish)),
+            (*_SEE_SUBSCRIBERS, (_k(radio, "*"), _k(leg, "*"), _k("clock", "rep", "**"))),
             *_grants(_SUBSCRIBE, subscribe),
             *_grants(_ASK, [_k("sim", "field")]),
             *_grants(_SERVE, [_k("robot", r, "*") for r in own]),

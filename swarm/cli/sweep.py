@@ -148,12 +148,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     sweep = sweep_from_args(args)
     runs = expand(sweep)
     out = args.out or _default_out(sweep)
+    check_runs(runs)  # a dry run validates exactly as a run does
     if args.dry_run:
         for r in runs:
             print(r.run_key)
         print(f"{len(runs)} missions -> {out}", file=sys.stderr)
         return 0
-    check_runs(runs)
     print(f"sweep {sweep.name}: {len(runs)} missions -> {out}/{RESULTS_CSV}", file=sys.stderr)
     s = run_sweep(
         sweep,
@@ -230,7 +230,9 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--timeout", type=TIMEOUT_S, default=3600.0, help="per mission, s")
     p.add_argument("--extend", action="store_true", help="add this grid to DIR's sweep")
     p.add_argument("--retry-failed", action="store_true", help="run DIR's failed rows again")
-    p.add_argument("--dry-run", action="store_true", help="print the run keys and stop")
+    p.add_argument(
+        "--dry-run", action="store_true", help="check every run, print the run keys and stop"
+    )
     p.add_argument("--no-plot", action="store_true", help="do not draw the figures at the end")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
