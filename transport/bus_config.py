@@ -229,8 +229,10 @@ class BusConfig:
             (router listening, for clients to connect to), ``"client"`` (connects to a hub),
             ``"peer"`` (gossip mesh: listens and connects to a seed).
         listen: endpoints to listen on, e.g. ``"tcp/127.0.0.1:0"`` (port 0 picks a free port;
-            read the real one from :attr:`Bus.locators`).
-        connect: endpoints to connect to (a hub, or a mesh seed).
+            read the real one from :attr:`Bus.locators`); with ``zenoh_config``, the file's
+            own come first.
+        connect: endpoints to connect to (a hub, or a mesh seed); with ``zenoh_config``, the
+            file's own come first.
         multicast_scouting: discover sessions by UDP multicast (off: test runs on one machine
             would otherwise discover each other).
         gossip: gossip scouting (needed by a peer mesh).
@@ -241,7 +243,7 @@ class BusConfig:
             control can bind them (None: no role, ``anon``).
         zenoh_config: a user's Zenoh config file (JSON5) to start from; our keys (mode,
             endpoints, scouting, TLS, access control, ...) are inserted on top of it, and its
-            own listen/connect endpoints are kept next to ours.
+            own listen/connect endpoints are merged into ``listen``/``connect``.
         access_control: Zenoh's ``access_control`` table for a hub (see
             :func:`transport.access.access_control`); None leaves the file's (or none).
         insecure: allow listening on a non-loopback address without TLS (anyone who reaches
@@ -262,8 +264,6 @@ class BusConfig:
     zenoh_config: Path | None = None
     access_control: Mapping[str, Any] | None = field(default=None, hash=False)
     insecure: bool = False
-    _file_listen: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
-    _file_connect: tuple[str, ...] = field(default=(), init=False, repr=False, compare=False)
     _file_tls: bool = field(default=False, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -294,7 +294,7 @@ class BusConfig:
             )
         if self.mode == "embedded" and self.tls is not None:
             raise ConfigError("an 'embedded' bus has no links to secure; drop the TLS files")
-        if self.mode == "client" and not self.all_connect:
+        if self.mode == "client" and not self.connect:
             raise ConfigError("a 'client' bus needs 'connect' endpoints (got none)")
         if self.lease_ms is not None and self.lease_ms <= 0:
             raise ConfigError(f"'lease_ms' must be a positive int (got {self.lease_ms!r})")
@@ -315,8 +315,9 @@ class BusConfig:
             _get(cfg, f"transport/link/tls/{k}") is not None
             for k in ("root_ca_certificate", "root_ca_certificate_base64")
         )
-        object.__setattr__(self, "_file_listen", listen)
-        object.__setattr__(self, "_file_connect", connect)
+        # The file's endpoints come first and ours are added: the session uses both.
+        object.__setattr__(self, "listen", _merge(listen, self.listen))
+        object.__setattr__(self, "connect", _merge(connect, self.connect))
         object.__setattr__(self, "_file_tls", tls)
 
     def _check_security(self) -> None:
@@ -331,7 +332,7 @@ class BusConfig:
                     "without a certificate"
                 )
         secure_ok = self.tls is not None or self._file_tls
-        tls = [e for e in (*self.all_listen, *self.all_connect) if e.startswith(("tls/", "quic/"))]
+        tls = [e for e in (*self.listen, *self.connect) if e.startswith(("tls/", "quic/"))]
         if tls and not secure_ok:
             raise ConfigError(
                 f"{tls[0]!r}: TLS endpoints need certificates, which this bus was not given "
@@ -341,7 +342,7 @@ class BusConfig:
         if self.mode in _LISTENING_MODES and not self.insecure:
             exposed = [
                 e
-                for e in self.all_listen
+                for e in self.listen
                 if not e.startswith(tuple(p + "/" for p in SECURE_PROTOCOLS)) and not is_loopback(e)
             ]
             if exposed:
@@ -351,16 +352,6 @@ class BusConfig:
                     "then --tls DIR and a tls/ endpoint; see docs/security.md), listen on "
                     "127.0.0.1 only, or pass --insecure on a network you trust"
                 )
-
-    @property
-    def all_listen(self) -> tuple[str, ...]:
-        """The endpoints the session listens on: the config file's, then ours."""
-        return _merge(self._file_listen, self.listen)
-
-    @property
-    def all_connect(self) -> tuple[str, ...]:
-        """The endpoints the session connects to: the config file's, then ours."""
-        return _merge(self._file_connect, self.connect)
 
     @classmethod
     def embedded(cls) -> BusConfig:
@@ -398,8 +389,8 @@ class BusConfig:
         c = load_zenoh_file(self.zenoh_config) if self.zenoh_config else zenoh.Config()
         settings: list[tuple[str, Any]] = [
             ("mode", _ZENOH_MODE[self.mode]),
-            ("listen/endpoints", list(self.all_listen)),
-            ("connect/endpoints", list(self.all_connect)),
+            ("listen/endpoints", list(self.listen)),
+            ("connect/endpoints", list(self.connect)),
             ("scouting/multicast/enabled", self.multicast_scouting),
             ("scouting/gossip/enabled", self.gossip),
             ("scouting/delay", 0),

@@ -129,7 +129,7 @@ def hub_config(args: argparse.Namespace, listen: Sequence[str] = ()):
         else:
             kw["access_control"] = load_roles(tls_dir).access_control()
     config = BusConfig.hub(list(listen), **kw)
-    if not config.all_listen:
+    if not config.listen:
         scheme = "tls" if tls_dir is not None else "tcp"
         config = BusConfig.hub([f"{scheme}/127.0.0.1:{DEFAULT_PORT}"], **kw)
     return config
