@@ -263,11 +263,11 @@ def _finish(outcome, args: argparse.Namespace, out_dir: Path | None) -> int:
     else:
         _summary(result)
     if failure is not None:
-        where = failure.filename or out_dir
+        reason = failure.strerror or str(failure)
+        detail = f"{failure.filename}: {reason}" if failure.filename else reason
         raise RunFailed(
-            f"the mission ran, but its files could not be written to {out_dir} ({where}: "
-            f"{failure.strerror or failure}); the result was printed"
-            + ("" if args.json else " above")
+            f"the mission ran, but its files could not be written to {out_dir} ({detail}); "
+            "the result was printed" + ("" if args.json else " above")
         )
     return 0
 
