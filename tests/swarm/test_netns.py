@@ -94,7 +94,7 @@ def test_mission_across_namespaces_matches_one_process(hosts):
     run_id = f"case2-2-{uuid.uuid4().hex[:10]}"
     procs = []
     try:
-        hub = _spawn(hub_ns, "hub", "--listen", f"tcp/0.0.0.0:{PORT}")
+        hub = _spawn(hub_ns, "hub", "--listen", f"tcp/0.0.0.0:{PORT}", "--insecure")
         procs.append(hub)
         time.sleep(1.5)  # a client opened before its hub listens fails at open
         assert hub.poll() is None, hub.stderr.read()
