@@ -224,8 +224,11 @@ def _summary(result) -> None:
 
 
 def _command(args: argparse.Namespace) -> list[str] | None:
-    """This process's command line (``["swarm", "run", ...]``) if it was started as one."""
-    if sys.argv[1:2] == [args.command]:
+    """This process's command line (``["swarm", "run", ...]``) if it was started as one (the
+    console script or ``python -m swarm.cli``); None when ``main`` was called from Python."""
+    program = Path(sys.argv[0])
+    started = program.name == "swarm" or program.parts[-3:] == ("swarm", "cli", "__main__.py")
+    if started and args.command in sys.argv[1:]:
         return ["swarm", *sys.argv[1:]]
     return None
 
@@ -307,17 +310,21 @@ def _print_summary(summary: dict[str, Any], as_json: bool) -> None:
         print(f"{k}: {json.dumps(v) if isinstance(v, dict | list) else v}")
 
 
-def _tls_hint(exc: Exception, args: argparse.Namespace) -> Exception:
-    """A HubUnreachable with what to check when the client has certificates."""
+def _run_client(coro, args: argparse.Namespace) -> Any:
+    """:func:`run_async` for a client of a hub: an unreachable hub says what to check with TLS
+    (a refused certificate looks the same to Zenoh as no hub at all)."""
     from transport.errors import HubUnreachable
 
-    if isinstance(exc, HubUnreachable) and getattr(args, "tls", None) is not None:
-        return HubUnreachable(
+    try:
+        return run_async(coro)
+    except HubUnreachable as exc:
+        if getattr(args, "tls", None) is None:
+            raise
+        raise HubUnreachable(
             f"{exc}; with --tls also check that the hub runs with --tls, that this "
             f"certificate ({args.role}) comes from the hub's CA, and that the hub's "
             "certificate names the address dialled ('swarm certs init --host ADDRESS')"
-        )
-    return exc
+        ) from exc
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -354,10 +361,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         _announce(run_id, endpoints)
         print(f"simulator: waiting for {spec.scenario.robots.count} robots", file=sys.stderr)
 
-    try:
-        outcome = run_async(run_mission(spec, External(config), on_start=announce))
-    except Exception as exc:
-        raise _tls_hint(exc, args) from exc.__cause__
+    outcome = _run_client(run_mission(spec, External(config), on_start=announce), args)
     return _finish(outcome, args, args.out)
 
 
@@ -380,10 +384,7 @@ def cmd_agents(args: argparse.Namespace) -> int:
         async with await Bus.open(config) as bus:
             await host_robots_as(bus, spec, args.ids)
 
-    try:
-        run_async(main())
-    except Exception as exc:
-        raise _tls_hint(exc, args) from exc.__cause__
+    _run_client(main(), args)
     return 0
 
 
