@@ -370,6 +370,8 @@ class VirtualCoordinator:
         lookahead: latency per stream (s): participants that cannot owe each other a frame
             within it run at once (see :class:`Schedule`); none: one at a time.
         parallel: with lookahead, run safe participants at once (False: one at a time).
+        owners: which participants each host identity (the first chunk of its id) may report
+            for; a row for another is refused and counted in :attr:`malformed` (None: any).
 
     Attributes:
         ended: a future resolved with the stats dict when the mission ends.
@@ -387,8 +389,10 @@ class VirtualCoordinator:
         on_death: Callable[[int, float], None] | None = None,
         lookahead: dict[str, float] | None = None,
         parallel: bool = True,
+        owners: dict[str, set[int]] | None = None,
     ) -> None:
         self.bus = bus
+        self.owners = None if owners is None else {k: frozenset(v) for k, v in owners.items()}
         self.run_id = keys.validate_run_id(run)
         self.schedule = Schedule(set(roster), record, lookahead, parallel=parallel)
         self.resend_s = resend_s
@@ -502,8 +506,13 @@ class VirtualCoordinator:
     def _on_rows(self, host: str, rows: list) -> None:
         if self.ended.done():
             return
+        allowed = None if self.owners is None else self.owners.get(host.split("/", 1)[0], ())
         for row in rows:
             pid = row[0] if isinstance(row, list) and row else None
+            if allowed is not None and pid not in allowed:
+                self.malformed += 1
+                log.warning("coordinator: host %s may not report for participant %r", host, pid)
+                continue
             was_dead = pid in self.schedule.p and self.schedule.p[pid].dead
             try:
                 self.schedule.on_report(host, *row)

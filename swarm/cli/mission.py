@@ -272,6 +272,12 @@ def _finish(outcome, args: argparse.Namespace, out_dir: Path | None) -> int:
             f"the mission ran, but its files could not be written to {out_dir} ({detail}); "
             "the result was printed" + ("" if args.json else " above")
         )
+    if result.status != "complete":
+        where = f" in {out_dir}" if out_dir is not None else ""
+        raise RunFailed(
+            f"run {result.run_id} aborted at t = {result.t_end_s:g} s before the referee ended "
+            f"it; the partial result was written{where} and printed"
+        )
     return 0
 
 
@@ -361,12 +367,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
         _announce(run_id, endpoints)
         print(f"simulator: waiting for {spec.scenario.robots.count} robots", file=sys.stderr)
 
-    outcome = _run_client(run_mission(spec, External(config), on_start=announce), args)
+    owners = None
+    if args.tls is not None:
+        from swarm.certs import load_roles
+
+        owners = {**load_roles(args.tls).agents, role: (-1,)}
+    outcome = _run_client(
+        run_mission(spec, External(config, owners=owners), on_start=announce), args
+    )
     return _finish(outcome, args, args.out)
 
 
 def cmd_agents(args: argparse.Namespace) -> int:
-    from swarm.mission.secure import host_robots_as
+    from swarm.mission.hosting import host_robots
     from transport.bus import Bus
 
     spec = mission_spec(args, run_id=args.run_id)
@@ -382,7 +395,7 @@ def cmd_agents(args: argparse.Namespace) -> int:
 
     async def main() -> None:
         async with await Bus.open(config) as bus:
-            await host_robots_as(bus, spec, args.ids)
+            await host_robots(bus, spec, args.ids)
 
     _run_client(main(), args)
     return 0

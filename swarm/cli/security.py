@@ -221,13 +221,16 @@ def run_placement(args: argparse.Namespace, n: int):
             f"{flag} configures the links between processes; give --processes P (with no "
             "worker processes the mission runs on one in-process session, with no network)"
         )
-    from swarm.mission.placement import split_robots
-    from swarm.mission.secure import ConfiguredWorkers
+    from swarm.mission.placement import SpawnedWorkers, split_robots
 
     hub = hub_config(args, ["tls/127.0.0.1:0" if tls_dir is not None else "tcp/127.0.0.1:0"])
     if tls_dir is None:
         shares = split_robots(n, args.processes)
-        return ConfiguredWorkers(hub, [(ids, {"zenoh_config": zfile}) for ids in shares])
+        workers = [
+            (ids, {"zenoh_config": zfile, "identity": f"agents-{k}"})
+            for k, ids in enumerate(shares)
+        ]
+        return SpawnedWorkers(hub=hub, workers=workers)
     from swarm.certs import load_roles, role_files
 
     roles = load_roles(tls_dir)
@@ -249,7 +252,7 @@ def run_placement(args: argparse.Namespace, n: int):
         (list(ids), {"tls": role_files(tls_dir, name), "identity": name, "zenoh_config": zfile})
         for name, ids in roles.agents.items()
     ]
-    return ConfiguredWorkers(hub, workers)
+    return SpawnedWorkers(hub=hub, workers=workers)
 
 
 # -- swarm certs ----------------------------------------------------------------------------

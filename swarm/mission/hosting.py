@@ -16,7 +16,8 @@ from agents.robot import ROBOT_PUBLISHES, ROBOT_STREAMS, Robot
 from swarm.errors import PartLost
 from swarm.mission.spec import MissionSpec, robot_config
 from transport import keys
-from transport.bus import Bus, BusConfig
+from transport.bus import Bus
+from transport.bus_config import BusConfig
 from transport.clock_host import ClockHost
 from transport.errors import ClockError, MissionOver
 from transport.presence import DEFAULT_GRACE_S, Presence
@@ -68,10 +69,13 @@ async def host_robots(
     spec: MissionSpec,
     ids: list[int],
     *,
-    identity: str = "anon",
+    identity: str | None = None,
     grace_s: float = DEFAULT_GRACE_S,
 ) -> None:
     """Host robots ``ids`` on ``bus`` until the runner's shutdown (workers, ``swarm agents``).
+
+    The host's clock keys carry ``identity`` (default: the bus configuration's, else
+    ``anon``): the role the hub's access control lets publish them (``docs/security.md``).
 
     After the robots finish, the host stays up so the runner can ask them for their knowledge
     and reports, until the runner says shutdown - or until the simulator's side (the runner,
@@ -84,6 +88,7 @@ async def host_robots(
             too far from the coordinator's).
     """
     roster = frozenset({keys.SIM_ID, *range(spec.scenario.robots.count)})
+    identity = identity or getattr(bus.config, "identity", None) or "anon"
     host = ClockHost(
         bus, spec.run, spec.clock, speed=spec.speed, identity=identity, roster=roster,
         grace_s=grace_s, barrier=spec.clock == "wall",
@@ -141,13 +146,13 @@ async def host_robots(
 
 
 def worker_main(
-    connect: list[str],
+    config: BusConfig,
     spec_json: dict[str, Any],
     ids: list[int],
-    identity: str = "anon",
     grace_s: float = DEFAULT_GRACE_S,
 ) -> None:
-    """Entry point of a spawned worker process hosting a share of the robots.
+    """Entry point of a spawned worker process hosting a share of the robots on a client of the
+    runner's hub (``config``: its endpoints, TLS files and identity).
 
     Exits (status 3) as soon as its parent, the runner, is gone: a worker never outlives the
     mission it belongs to, even when the runner was SIGKILLed.
@@ -156,16 +161,15 @@ def worker_main(
     pin_one_blas_thread()
     spec = MissionSpec.from_json(spec_json)
     parent = os.getppid()
+    identity = config.identity or "anon"
 
     async def orphaned() -> None:
         while os.getppid() == parent:
             await asyncio.sleep(PARENT_POLL_S)
 
     async def main() -> int:
-        async with await Bus.open(BusConfig.client(connect)) as bus:
-            work = asyncio.ensure_future(
-                host_robots(bus, spec, ids, identity=identity, grace_s=grace_s)
-            )
+        async with await Bus.open(config) as bus:
+            work = asyncio.ensure_future(host_robots(bus, spec, ids, grace_s=grace_s))
             watch = asyncio.ensure_future(orphaned())
             await asyncio.wait([work, watch], return_when=asyncio.FIRST_COMPLETED)
             if watch.done():

@@ -20,6 +20,7 @@ import asyncio
 import logging
 import multiprocessing as mp
 from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from swarm.mission.spec import MissionSpec
@@ -94,6 +95,14 @@ class Placement(ABC):
         """Why the robots cannot join any more (a worker that exited), or None."""
         return None
 
+    def owners(self, n: int) -> dict[str, set[int]] | None:
+        """Which robots each host identity may report for, or None (anyone: no check).
+
+        The coordinator refuses a clock report row for a robot its host's identity does not
+        own, so one host cannot speak for another's robots.
+        """
+        return None
+
     async def join(self) -> None:  # noqa: B027 - optional hook
         """Wait for robots hosted by this process to finish after the end (re-raising a crash)."""
 
@@ -131,15 +140,49 @@ class InProcess(Placement):
 
 
 class SpawnedWorkers(Placement):
-    """``processes`` spawned workers on a loopback hub, each hosting contiguous robot ids."""
+    """Spawned worker processes on a loopback hub (the runner's session), each hosting
+    contiguous robot ids.
+
+    Args:
+        processes: how many workers (robots split into contiguous shares).
+        hub: the runner's bus (default: router mode on a free loopback port, plain TCP);
+            ``swarm run --tls`` passes one with the hub's certificate and access control.
+        workers: instead of ``processes``: per worker, the robot ids it hosts and the keyword
+            arguments of its :meth:`BusConfig.client` (``tls``, ``identity``,
+            ``zenoh_config``); it connects to the hub's locators (only the ``tls/`` ones when
+            it has TLS files).
+
+    Raises:
+        ValueError: no workers, a worker without robots, or a robot hosted twice.
+    """
 
     name = "spawned-workers"
     grace_s = 2.0  # the hub is the runner's own session: no restart to ride out, only deaths
 
-    def __init__(self, processes: int) -> None:
-        if processes < 1:
+    def __init__(
+        self,
+        processes: int = 0,
+        *,
+        hub: BusConfig | None = None,
+        workers: Sequence[tuple[Sequence[int], Mapping[str, Any]]] | None = None,
+    ) -> None:
+        if workers is None and processes < 1:
             raise ValueError(f"'processes' must be >= 1 (got {processes!r})")
-        self._processes = int(processes)
+        if workers is not None:
+            if not workers:
+                raise ValueError("SpawnedWorkers needs at least one worker")
+            seen: set[int] = set()
+            for ids, _ in workers:
+                if not ids or seen & set(ids):
+                    raise ValueError("every worker hosts robots, and no robot is hosted twice")
+                seen |= set(ids)
+        self._hub = hub
+        self._workers = (
+            None
+            if workers is None
+            else [(sorted(int(i) for i in ids), dict(kw)) for ids, kw in workers]
+        )
+        self._processes = len(self._workers) if self._workers is not None else int(processes)
         self._procs: list[Any] = []
 
     @property
@@ -147,11 +190,19 @@ class SpawnedWorkers(Placement):
         return self._processes
 
     def bus_config(self) -> BusConfig:
-        return BusConfig.hub(["tcp/127.0.0.1:0"])
+        return self._hub or BusConfig.hub(["tcp/127.0.0.1:0"])
+
+    def _shares(self, n: int) -> list[tuple[list[int], dict[str, Any]]]:
+        if self._workers is not None:
+            return self._workers
+        return [
+            (ids, {"identity": f"agents-{k}"})
+            for k, ids in enumerate(split_robots(n, self._processes))
+        ]
 
     def groups(self, ids: list[int], n: int) -> list[list[int]]:
         wanted = set(ids)
-        groups = [[i for i in part if i in wanted] for part in split_robots(n, self._processes)]
+        groups = [[i for i in share if i in wanted] for share, _ in self._shares(n)]
         return [g for g in groups if g]
 
     async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
@@ -160,15 +211,22 @@ class SpawnedWorkers(Placement):
 
         pin_one_blas_thread()  # the workers inherit the environment it sets
         ctx = mp.get_context("spawn")
-        for ids in split_robots(spec.scenario.robots.count, self._processes):
-            role = f"agents-{len(self._procs)}"
+        for ids, kw in self._shares(spec.scenario.robots.count):
+            connect = [loc for loc in bus.locators if not kw.get("tls") or loc.startswith("tls/")]
+            config = BusConfig.client(connect, **kw)
             proc = ctx.Process(
                 target=worker_main,
-                args=(bus.locators, spec.to_json(), ids, role, self.grace_s),
+                args=(config, spec.to_json(), ids, self.grace_s),
                 daemon=True,
             )
             proc.start()
             self._procs.append(proc)
+
+    def owners(self, n: int) -> dict[str, set[int]] | None:
+        shares = self._shares(n)
+        if any(not kw.get("identity") for _, kw in shares):
+            return None
+        return {kw["identity"]: set(ids) for ids, kw in shares}
 
     def failed(self) -> str | None:
         dead = [(i, p.exitcode) for i, p in enumerate(self._procs) if p.exitcode is not None]
@@ -189,11 +247,17 @@ class External(Placement):
 
     name = "external"
 
-    def __init__(self, bus_config: BusConfig) -> None:
+    def __init__(
+        self, bus_config: BusConfig, owners: Mapping[str, Sequence[int]] | None = None
+    ) -> None:
         self._bus_config = bus_config
+        self._owners = None if owners is None else {k: set(v) for k, v in owners.items()}
 
     def bus_config(self) -> BusConfig:
         return self._bus_config
+
+    def owners(self, n: int) -> dict[str, set[int]] | None:
+        return self._owners
 
     async def start(self, bus: Bus, host: ClockHost, spec: MissionSpec) -> None:
         return None

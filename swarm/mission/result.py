@@ -10,7 +10,7 @@ import hashlib
 import math
 from collections.abc import Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -33,9 +33,11 @@ WALL_TIME_FIELDS = frozenset(
     {"wall_time_s", "startup_s", "decision_ms_p50", "decision_ms_p95", "events_per_s"}
 )
 """Fields measured in wall time: they differ between two runs of one seeded mission."""
-RUN_IDENTITY_FIELDS = frozenset({"run_id", "endpoints", "placement", "provenance"})
-"""Which run this was, where it ran and how it was started: unique per run, never part of the
-outcome."""
+RUN_IDENTITY_FIELDS = frozenset(
+    {"run_id", "endpoints", "placement", "processes", "provenance", "outages", "clock_events"}
+)
+"""Which run this was, where and how it ran (processes, hub outages, how many clock releases the
+protocol needed): differ between runs and placements, never part of the outcome."""
 VARYING_FIELDS = WALL_TIME_FIELDS | RUN_IDENTITY_FIELDS
 """Everything :meth:`MissionResult.comparable` leaves out."""
 
@@ -69,7 +71,7 @@ class MissionResult(BaseModel):
     mapping_rmse: float | None
     mapping_rmse_per_robot: list[float | None]
     decisions_per_robot: float
-    decisions: list[int]
+    decisions: list[int | None]
     distance_m: float
     distance_per_robot_m: list[float]
     messages_sent: int
@@ -98,6 +100,8 @@ class MissionResult(BaseModel):
     endpoints: list[str] = []
     placement: str = "in-process"
     provenance: dict[str, Any] | None = None
+    outages: list[dict[str, float]] = []
+    status: Literal["complete", "aborted"] = "complete"
 
     def comparable(self) -> dict[str, Any]:
         """The fields that must repeat exactly for a seeded mission (``VARYING_FIELDS`` out)."""
@@ -181,7 +185,9 @@ def assemble_result(
     obs_sent = sum(r.observations_sent for r in reps)
     codec = Codec(s.arena.bounds, compact=True)
     gains = [r.knowledge_gain_mean for r in reps if r.knowledge_gain_mean is not None]
-    decisions = [out.reports[i].decisions if i in out.reports else 0 for i in range(n)]
+    # A robot whose report never came (lost) has no count: None, left out of the mean.
+    decisions = [out.reports[i].decisions if i in out.reports else None for i in range(n)]
+    counted = [d for d in decisions if d is not None]
     ev_s = out.coordinator.get("events_per_s")
     return MissionResult(
         scenario=s.name,
@@ -200,7 +206,7 @@ def assemble_result(
         source=(float(sim.source[0]), float(sim.source[1])),
         mapping_rmse=float(np.mean(known)) if known else None,
         mapping_rmse_per_robot=rmse,
-        decisions_per_robot=float(np.mean(decisions)),
+        decisions_per_robot=float(np.mean(counted)) if counted else 0.0,
         decisions=decisions,
         distance_m=float(sum(sim.distance_m(i, t_end) for i in range(n))),
         distance_per_robot_m=[float(sim.distance_m(i, t_end)) for i in range(n)],
@@ -234,4 +240,6 @@ def assemble_result(
         endpoints=list(out.endpoints),
         placement=out.placement,
         provenance=dict(provenance) if provenance is not None else None,
+        outages=list(getattr(out, "outages", [])),
+        status=out.status,
     )

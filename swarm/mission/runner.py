@@ -118,7 +118,8 @@ async def run_mission(
             on_start(spec.run, endpoints)
         wall = spec.clock == "wall"
         host = ClockHost(
-            bus, spec.run, spec.clock, speed=spec.speed, identity="sim", roster=roster,
+            bus, spec.run, spec.clock, speed=spec.speed,
+            identity=getattr(bus.config, "identity", None) or "sim", roster=roster,
             grace_s=where.grace_s, barrier=wall,
         )  # fmt: skip
         sim = Simulator(
@@ -147,6 +148,7 @@ async def run_mission(
                 grace_s=where.grace_s,
                 on_death=robot_died,
                 lookahead=spec.faults.lookahead(),
+                owners=_owners(where, n, host.identity),
             )
         )
         barrier = StartBarrier(bus, spec.run, roster, spec.speed) if wall else None
@@ -203,6 +205,14 @@ async def run_mission(
         outages=outages.intervals,
         transport=counters,
     )
+
+
+def _owners(where: Placement, n: int, runner_identity: str) -> dict[str, set[int]] | None:
+    """Who may report for whom: the placement's robot hosts, and the runner for the referee."""
+    owned = where.owners(n)
+    if owned is None:
+        return None
+    return {**owned, runner_identity: owned.get(runner_identity, set()) | {keys.SIM_ID}}
 
 
 def _pid_or_sim(key: str) -> int:

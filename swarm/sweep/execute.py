@@ -95,8 +95,9 @@ def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict
         with _alarm(timeout_s):
             outcome = run_mission_sync(mission_spec_for(spec), 0, timeout_s=timeout_s)
         result = assemble_result(outcome, 0).model_dump(mode="json")
+        status = result.pop("status")
         row.update({k: cell(v) for k, v in result.items()})
-        row["status"] = "ok"
+        row["status"] = "ok" if status == "complete" else status
     except TimeoutError:
         row["status"] = "failed"
         row["error"] = f"MissionTimeout: mission exceeded the wall-time limit of {timeout_s:g} s"

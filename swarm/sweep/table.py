@@ -103,8 +103,10 @@ RESULT_COLUMNS = (
     "endpoints",
     "placement",
     "provenance",
+    "outages",
 )
-"""The fields of :class:`swarm.mission.MissionResult`, in its order (empty in a failed row)."""
+"""The fields of :class:`swarm.mission.MissionResult`, in its order (empty in a failed row),
+but for ``status``: a mission that ran but aborted is a row of status ``aborted``."""
 
 COLUMNS: tuple[str, ...] = SPEC_COLUMNS + RESULT_COLUMNS
 """The header of ``results.csv``. Append new columns at the end only; a test pins the order."""
@@ -116,7 +118,7 @@ _STRING_COLUMNS = frozenset(
 _JSON_COLUMNS = frozenset(
     {"spec_faults", "spec_params", "source", "mapping_rmse_per_robot", "decisions"}
     | {"distance_per_robot_m", "dropped_by_cause", "lost_robots", "faults", "endpoints"}
-    | {"provenance"}
+    | {"provenance", "outages"}
 )
 
 

@@ -48,9 +48,7 @@ def test_same_seed_same_result_in_one_process_and_across_processes():
     assert again == base
     for processes in (2, 3):
         other = _result(make_spec("case2", seed=3), processes).comparable()
-        other.pop("processes")
         ref = dict(base)
-        ref.pop("processes")
         assert other == ref, f"result differs with --processes {processes}"
     assert not (set(base) & WALL_TIME_FIELDS)
 
@@ -96,8 +94,6 @@ def test_scheduled_crash_loses_the_robot_and_the_mission_goes_on():
 def test_scheduled_crash_is_deterministic_across_processes():
     a = _result(make_spec("case2", faults=["crash=3@15"])).comparable()
     b = _result(make_spec("case2", faults=["crash=3@15"]), 2).comparable()
-    a.pop("processes")
-    b.pop("processes")
     assert a == b
 
 
@@ -204,14 +200,16 @@ def test_knowledge_snapshots_change_nothing_and_repeat_across_processes():
     import numpy as np
 
     times = (0.0, 4.0, 14.0, 20.5, 90.0)  # 90 s is after the source is found: not taken
-    plain = _result(make_spec("case2", seed=1)).comparable()
+    plain_result = _result(make_spec("case2", seed=1))
+    plain = plain_result.comparable()
     out = run_mission_sync(_with_snapshots(make_spec("case2", seed=1), times))
-    got = assemble_result(out).comparable()
+    got_result = assemble_result(out)
+    got = got_result.comparable()
     t_end = out.end.t_end
     assert t_end < 90.0
     assert sorted(out.snapshots) == [t for t in times if t < t_end]
     # asking for knowledge changes nothing but the referee's own wake-ups, one per snapshot
-    assert got.pop("clock_events") - plain.pop("clock_events") == len(out.snapshots)
+    assert got_result.clock_events - plain_result.clock_events == len(out.snapshots)
     assert got == plain
     for replies in out.snapshots.values():
         assert sorted(replies) == list(range(5))
@@ -270,7 +268,6 @@ def test_a_snapshot_in_the_last_leg_leaves_a_baselines_final_map_alone():
                                                      t_max=40.0), (39.0,)))  # fmt: skip
     got = assemble_result(out).comparable()
     assert max(k.n_obs for k in out.snapshots[39.0].values()) > 400  # thinning is in play
-    got.pop("clock_events"), plain.pop("clock_events")
     assert got == plain
 
 

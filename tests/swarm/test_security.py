@@ -324,7 +324,6 @@ def test_mission_over_tls_and_access_control_matches_one_process(certs: Path):
     local = assemble_result(run_mission_sync(make_spec("case2", seed=2))).comparable()
     local = json.loads(json.dumps(local))  # tuples -> lists, as in the JSON
     remote = {k: v for k, v in remote.items() if k in local}
-    remote.pop("processes"), local.pop("processes")
     assert remote == local
     assert remote["messages_malformed"] == 0
 
@@ -349,9 +348,8 @@ def test_run_processes_over_tls_matches_one_process(certs: Path):
     local = json.loads(
         json.dumps(assemble_result(run_mission_sync(make_spec("case2", seed=2))).comparable())
     )
-    remote = {k: v for k, v in remote.items() if k in local}
     assert remote["processes"] == 2
-    remote.pop("processes"), local.pop("processes")
+    remote = {k: v for k, v in remote.items() if k in local}
     assert remote == local
 
 

@@ -203,7 +203,8 @@ def test_csv_schema_is_stable() -> None:
     # The header is part of the interface: new columns go at the end, and every field of the
     # mission result has a column, in the result's order.
     assert COLUMNS[: len(EXPECTED_SPEC_COLUMNS)] == EXPECTED_SPEC_COLUMNS
-    assert COLUMNS[len(EXPECTED_SPEC_COLUMNS) :] == tuple(MissionResult.model_fields)
+    fields = tuple(f for f in MissionResult.model_fields if f != "status")  # the row's own
+    assert COLUMNS[len(EXPECTED_SPEC_COLUMNS) :] == fields
     assert len(set(COLUMNS)) == len(COLUMNS)
 
 
