@@ -1,7 +1,8 @@
 """``swarm sweep`` and ``swarm report`` on the command line: flags and files to a sweep, run it.
 
 The grid comes from a TOML file (:func:`swarm.grid.load_sweep_file`), a predefined study
-(:mod:`swarm.sweep.studies`) or the grid flags; :mod:`swarm.sweep.execute` runs it.
+(:mod:`swarm.sweep.studies`) or the grid flags; :mod:`swarm.sweep.execute` runs it, on the local
+pool or, with ``--cluster``, on Dask (:mod:`swarm.sweep.cluster`, :mod:`swarm.sweep.jobqueue`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from swarm.cli.argtypes import NONNEG_INT, POSITIVE_FLOAT, TIMEOUT_S, parse_params
+from swarm.cli.argtypes import NONNEG_INT, POSITIVE_FLOAT, POSITIVE_INT, TIMEOUT_S, parse_params
 from swarm.sweep.execute import mission_spec_for, run_sweep
 from swarm.sweep.grid import (
     RunSpec,
@@ -33,6 +34,7 @@ __all__ = [
     "cmd_plot",
     "cmd_report",
     "cmd_sweep",
+    "executor_from_args",
     "sweep_from_args",
 ]
 
@@ -144,7 +146,56 @@ def check_runs(runs: Iterable[RunSpec]) -> None:
             mission_spec_for(r)
 
 
+def executor_from_args(args: argparse.Namespace) -> Any:
+    """The executor of ``--cluster`` (and its ``--cluster-*`` options), or None for the pool.
+
+    Raises:
+        SweepError: a bad ``--cluster`` value, ``--cluster-*`` without a batch cluster, or the
+            ``cluster`` extra not installed.
+    """
+    batch_flags = {
+        "cores": args.cluster_cores,
+        "memory": args.cluster_memory,
+        "walltime": args.cluster_walltime,
+        "queue": args.cluster_queue,
+        "jobs": args.cluster_jobs,
+    }
+    given = [f"--cluster-{k}" for k, v in batch_flags.items() if v is not None]
+    if args.cluster_config is not None:
+        given.append("--cluster-config")
+    if args.cluster is None:
+        if given or args.print_job_script:
+            flag = given[0] if given else "--print-job-script"
+            raise SweepError(f"{flag} goes with --cluster slurm or --cluster pbs")
+        return None
+    if args.jobs is not None:
+        raise SweepError("give --jobs (the local pool) or --cluster, not both")
+    try:
+        from swarm.sweep.cluster import DaskExecutor, parse_cluster
+    except ImportError as exc:
+        raise SweepError(
+            f"--cluster needs Dask ({exc.name} is missing): "
+            "pip install 'bayes-swarm-zenoh[cluster]'"
+        ) from None
+    spec = parse_cluster(args.cluster)
+    if spec.kind not in ("slurm", "pbs"):
+        if given or args.print_job_script:
+            flag = given[0] if given else "--print-job-script"
+            raise SweepError(f"{flag} goes with --cluster slurm or --cluster pbs")
+        return DaskExecutor(spec)
+    from swarm.sweep.jobqueue import BatchOptions
+
+    options = BatchOptions.from_sources(spec.kind, batch_flags, args.cluster_config)
+    return DaskExecutor(spec, options)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
+    executor = executor_from_args(args)
+    if args.print_job_script:
+        from swarm.sweep.jobqueue import job_script
+
+        print(job_script(executor.cluster.kind, executor.batch), end="")
+        return 0
     sweep = sweep_from_args(args)
     runs = expand(sweep)
     out = args.out or _default_out(sweep)
@@ -164,6 +215,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         retry_failed=args.retry_failed,
         timeout_s=args.timeout,
         command=_command_line(),
+        executor=executor,
     )
     print(
         f"{s.ran} run, {s.skipped} already done, {s.failed} failed, {s.wall_s:.1f} s wall",
@@ -225,6 +277,28 @@ def add_parsers(sub: Any) -> None:
         type=NONNEG_INT,
         default=None,
         help="worker processes (default: all cores; 0: in this process)",
+    )
+    c = p.add_argument_group(
+        "cluster", "run the missions on a Dask cluster instead of local processes (docs/cli.md)"
+    )
+    c.add_argument(
+        "--cluster",
+        metavar="WHERE",
+        help="tcp://HOST:8786 (a running 'dask scheduler'), local:N (N worker processes), "
+        "slurm or pbs (batch jobs through dask-jobqueue)",
+    )
+    c.add_argument("--cluster-cores", type=POSITIVE_INT, help="slurm/pbs: cores per job")
+    c.add_argument("--cluster-memory", help="slurm/pbs: memory per job, e.g. 16GB")
+    c.add_argument("--cluster-walltime", help="slurm/pbs: time limit per job, e.g. 04:00:00")
+    c.add_argument("--cluster-queue", help="slurm/pbs: partition or queue")
+    c.add_argument("--cluster-jobs", type=POSITIVE_INT, help="slurm/pbs: jobs to submit (1)")
+    c.add_argument(
+        "--cluster-config", type=Path, metavar="FILE", help="slurm/pbs: a TOML file of job options"
+    )
+    c.add_argument(
+        "--print-job-script",
+        action="store_true",
+        help="slurm/pbs: print the script a job would run, submit nothing",
     )
     p.add_argument("--out", type=Path, help="output directory (default runs/sweep-NAME)")
     p.add_argument("--timeout", type=TIMEOUT_S, default=3600.0, help="per mission, s")

@@ -4,14 +4,17 @@ The grid and its expansion are pure (:mod:`swarm.sweep.grid`), the table's forma
 :mod:`swarm.sweep.table`, the command line :mod:`swarm.cli.sweep`; this module executes the run
 specs:
 
-- missions run in ``jobs`` worker processes (``spawn``, one BLAS thread each), or in this process
-  with ``jobs=0``;
+- missions run through an executor (:class:`SweepExecutor`): by default :class:`LocalPool`,
+  ``jobs`` worker processes (``spawn``, one BLAS thread each), or this process with ``jobs=0``;
+  :class:`swarm.sweep.cluster.DaskExecutor` runs them on a Dask cluster instead. Whatever the
+  executor, this process is the only writer of the CSV and of ``sweep.json``;
 - each finished mission is appended to ``DIR/results.csv`` at once (header once, columns
   :data:`swarm.sweep_table.COLUMNS`, one line per row); a mission that raises becomes a
   ``failed`` row with its error and the sweep goes on;
 - a sweep started again on the same ``DIR`` runs only the run keys not yet in the CSV; a trailing
   partial line left by a kill is cut off first; a lock file keeps two sweeps from writing one CSV;
-- ``DIR/sweep.json`` holds the sweep definition and one entry per session (wall time, jobs).
+- ``DIR/sweep.json`` holds the sweep definition and one entry per session (wall time, jobs, the
+  executor and the workers that ran missions).
 
 Nothing happens at import: the start method is chosen per pool (``mp_context``), never globally.
 """
@@ -28,7 +31,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from swarm.sweep.grid import RunSpec, Sweep, SweepError, expand
 from swarm.sweep.table import (
@@ -42,7 +45,15 @@ from swarm.sweep.table import (
     write_meta,
 )
 
-__all__ = ["MissionTimeout", "SweepSummary", "mission_spec_for", "run_one", "run_sweep"]
+__all__ = [
+    "LocalPool",
+    "MissionTimeout",
+    "SweepExecutor",
+    "SweepSummary",
+    "mission_spec_for",
+    "run_one",
+    "run_sweep",
+]
 
 log = logging.getLogger(__name__)
 
@@ -54,16 +65,22 @@ WATCHDOG_GRACE_S = 120.0
 # -- one mission (runs in a worker) ----------------------------------------------------------
 
 
-def mission_spec_for(run: RunSpec):
+def mission_spec_for(run: RunSpec, scenario: Mapping[str, Any] | None = None):
     """The :class:`swarm.mission.MissionSpec` of a run: scenario + overrides + faults.
+
+    Args:
+        run: the run spec.
+        scenario: the run's scenario as content (``Scenario.model_dump(mode="json")``), used
+            instead of loading ``run.scenario`` (a path that exists only on the sweep's driver).
 
     Raises:
         ScenarioError, ConfigError, PolicyError: a bad scenario, fault or policy parameter.
     """
+    from scenarios.schema import Scenario
     from swarm.mission.spec import build_mission_spec
 
     return build_mission_spec(
-        run.scenario,
+        run.scenario if scenario is None else Scenario.model_validate(scenario),
         robots=run.robots,
         alpha=run.alpha,
         policy=run.policy,
@@ -74,12 +91,18 @@ def mission_spec_for(run: RunSpec):
     )
 
 
-def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict[str, str]:
+def run_one(
+    run: RunSpec | Mapping[str, Any],
+    timeout_s: float = 3600.0,
+    scenario: Mapping[str, Any] | None = None,
+) -> dict[str, str]:
     """Run one mission of a sweep and return its CSV row (never raises for a mission error).
 
     Args:
         run: the run spec (or its ``model_dump()``, as sent to a worker process).
         timeout_s: wall-time limit of the mission.
+        scenario: the scenario's content, when ``run.scenario`` is a path this process may not
+            see (see :func:`mission_spec_for`); ``None`` loads ``run.scenario`` itself.
 
     Returns:
         ``{column: cell}`` with ``status`` ``ok`` and every result field, or ``failed`` and
@@ -93,7 +116,7 @@ def run_one(run: RunSpec | Mapping[str, Any], timeout_s: float = 3600.0) -> dict
     row = spec_cells(spec)
     try:
         with _alarm(timeout_s):
-            outcome = run_mission_sync(mission_spec_for(spec), 0, timeout_s=timeout_s)
+            outcome = run_mission_sync(mission_spec_for(spec, scenario), 0, timeout_s=timeout_s)
         result = assemble_result(outcome, 0).model_dump(mode="json")
         row.update({k: cell(v) for k, v in result.items()})
         row["status"] = "ok"
@@ -316,6 +339,53 @@ def _pool_pass(
     return lost, queue
 
 
+class SweepExecutor(Protocol):
+    """Where a sweep's missions run. :func:`run_sweep` hands it the runs still to do and writes
+    each row it reports; the executor never touches the CSV.
+
+    Implementations: :class:`LocalPool` (processes on this machine, the default) and
+    :class:`swarm.sweep.cluster.DaskExecutor` (a Dask cluster: local, remote or batch jobs).
+    """
+
+    def run(self, todo: list[RunSpec], timeout_s: float, on_row: RowFn) -> None:
+        """Run every spec of ``todo``, calling ``on_row(run, row)`` once per run as it ends.
+
+        Raises:
+            PartLost: the executor's resources went away (rows reported so far are kept).
+        """
+        ...
+
+    def describe(self) -> dict[str, Any]:
+        """What ran the missions, for the session entry of ``sweep.json`` (``kind`` first)."""
+        ...
+
+
+class LocalPool:
+    """``jobs`` spawned worker processes on this machine (``jobs=0``: this process).
+
+    Args:
+        jobs: worker processes (default ``os.cpu_count()``).
+
+    Raises:
+        SweepError: ``jobs < 0``.
+    """
+
+    def __init__(self, jobs: int | None = None) -> None:
+        self.jobs = (os.cpu_count() or 1) if jobs is None else jobs
+        if self.jobs < 0:
+            raise SweepError(f"--jobs must be >= 0 (got {self.jobs})")
+
+    def run(self, todo: list[RunSpec], timeout_s: float, on_row: RowFn) -> None:
+        if self.jobs == 0:
+            for run in todo:
+                on_row(run, run_one(run, timeout_s))
+        elif todo:
+            _run_in_pool(todo, self.jobs, timeout_s, on_row)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "local-pool" if self.jobs else "in-process", "jobs": self.jobs}
+
+
 def _progress(total: int, done: int, enabled: bool):
     from rich.console import Console
     from rich.progress import (
@@ -364,6 +434,7 @@ def run_sweep(
     retry_failed: bool = False,
     timeout_s: float = 3600.0,
     command: str | None = None,
+    executor: SweepExecutor | None = None,
 ) -> SweepSummary:
     """Run every mission of ``sweep`` not yet in ``out_dir/results.csv``.
 
@@ -371,11 +442,14 @@ def run_sweep(
         sweep: the sweep to run (expanded with :func:`expand`).
         out_dir: output directory; created if needed; resumed if it holds this sweep.
         jobs: worker processes (default ``os.cpu_count()``); 0 runs the missions in this process.
+            Ignored when ``executor`` is given.
         progress: show a progress bar on stderr.
         extend: allow adding grids to a directory holding another sweep.
         retry_failed: run the ``failed`` rows again (their old rows are removed first).
         timeout_s: wall-time limit of one mission.
         command: the command line, recorded with the session in ``sweep.json``.
+        executor: where the missions run (default :class:`LocalPool` of ``jobs``); its
+            :meth:`~SweepExecutor.describe` is recorded with the session.
 
     Returns:
         A :class:`SweepSummary` of this session.
@@ -383,12 +457,13 @@ def run_sweep(
     Raises:
         SweepError: ``out_dir`` holds another sweep (without ``extend``), another sweep is
             writing to it, or its CSV has another schema.
+        PartLost: the executor's cluster is unreachable or went away (rows so far are kept).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = (os.cpu_count() or 1) if jobs is None else jobs
-    if jobs < 0:
-        raise SweepError(f"--jobs must be >= 0 (got {jobs})")
+    if executor is None:
+        executor = LocalPool(jobs)
+    jobs = executor.jobs if isinstance(executor, LocalPool) else None
     from agents.blas import pin_one_blas_thread
 
     pin_one_blas_thread()  # workers are spawned with the environment it sets
@@ -416,6 +491,7 @@ def run_sweep(
             "command": command,
             "version": _package_version(),
             "source": source_revision(),
+            "executor": executor.describe(),
         }
         meta = {
             "name": sweep.name,
@@ -431,7 +507,13 @@ def run_sweep(
         writer = ResultsWriter(csv_path)
         interrupted = False
 
+        written: set[str] = set()
+
         def on_row(run: RunSpec, row: dict[str, str]) -> None:
+            if run.run_key in written:  # an executor that ran a mission twice: keep the first
+                log.warning("%s reported twice; the second row is dropped", run.run_key)
+                return
+            written.add(run.run_key)
             writer.write(row)
             counts["ran"] += 1
             if row.get("status") != "ok":
@@ -441,11 +523,8 @@ def run_sweep(
 
         try:
             with bar:
-                if jobs == 0:
-                    for run in todo:
-                        on_row(run, run_one(run, timeout_s))
-                elif todo:
-                    _run_in_pool(todo, jobs, timeout_s, on_row)
+                if todo:
+                    executor.run(todo, timeout_s, on_row)
         except KeyboardInterrupt:
             interrupted = True
             raise
@@ -457,6 +536,7 @@ def run_sweep(
                 ran=counts["ran"],
                 failed=counts["failed"],
                 interrupted=interrupted,
+                executor=executor.describe(),
             )
             write_meta(out, meta)
     return SweepSummary(out, len(runs), skipped, counts["ran"], counts["failed"], wall)

@@ -1,0 +1,421 @@
+"""Sweeps on a Dask cluster: :class:`DaskExecutor`, the second sweep executor.
+
+``swarm sweep --cluster ADDRESS`` runs the missions on Dask distributed workers instead of the
+local process pool; everything else (the CSV, resume, the progress bar, ``sweep.json``) stays in
+:func:`swarm.sweep.execute.run_sweep`, on the driver, the only writer of the table. The cluster:
+
+- ``tcp://HOST:PORT`` (or ``tls://``): an existing scheduler (``dask scheduler`` and
+  ``dask worker`` started by hand, on any hosts);
+- ``local:N``: a ``LocalCluster`` of N single-threaded worker processes on this machine;
+- ``slurm`` / ``pbs``: batch jobs through dask-jobqueue (:mod:`swarm.sweep.jobqueue`).
+
+How the driver keeps the pool's guarantees:
+
+- one task per mission (``Client.submit``, ``pure=False``), at most as many in flight as the
+  workers have threads, so a row comes back (and is flushed) as each mission ends, and a
+  mission's driver-side clock starts when a thread is free for it;
+- a worker that dies: Dask runs its mission again elsewhere; one that kills ``allowed_failures
+  + 1`` workers (clusters this module starts: 1, so two tries like the pool) ends as a
+  ``KilledWorker`` failed row. The driver writes a run key at most once whatever Dask reports;
+- the per-mission timeout: ``run_one``'s own limit applies in the worker; a mission still running
+  ``timeout + grace`` after it started (stuck in C code, where nothing in its thread can stop
+  it) is cancelled, its worker restarted (a worker without a nanny is ended), and it runs once
+  more; stuck again, it is a failed row;
+- a scenario given as a path is read on the driver and sent as content
+  (``Scenario.model_dump``), so workers need only the installed package; the run spec, and so
+  its run key and ``spec_scenario`` cell, are sent unchanged;
+- every worker pins one BLAS thread (a worker plugin, and the environment of the workers this
+  module starts).
+
+This module imports ``distributed``: import it only when a cluster is asked for (the ``cluster``
+extra); :func:`parse_cluster` is the entry point that says what to install when it is missing.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import re
+import time
+import uuid
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from queue import Empty, Queue
+from typing import Any
+
+import dask
+from distributed import Client, LocalCluster
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from swarm.errors import PartLost, SweepError
+from swarm.sweep.execute import WATCHDOG_GRACE_S, RowFn, run_one
+from swarm.sweep.grid import RunSpec
+from swarm.sweep.table import cell, spec_cells
+
+__all__ = [
+    "ALLOWED_FAILURES",
+    "ClusterSpec",
+    "DaskExecutor",
+    "PinOneBlasThread",
+    "parse_cluster",
+    "scenario_contents",
+]
+
+log = logging.getLogger(__name__)
+
+ALLOWED_FAILURES = 1
+"""Workers a mission may kill before it is a failed row, on the clusters this module starts (an
+existing scheduler keeps its own ``distributed.scheduler.allowed-failures``, default 3)."""
+CONNECT_TIMEOUT_S = 30.0
+"""How long the driver tries to reach an existing scheduler."""
+POLL_S = 5.0
+"""The longest the driver waits between looks at the cluster (new workers, deadlines)."""
+SOLO_TRIES = 2
+"""A mission that runs past its deadline is tried this many times in all."""
+
+_ADDRESS = re.compile(r"(tcp|tls)://[^\s/:]+(:\d{1,5})?|(tcp|tls)://\[[0-9a-fA-F:]+\](:\d{1,5})?")
+
+
+@dataclass(frozen=True)
+class ClusterSpec:
+    """A parsed ``--cluster`` value.
+
+    Attributes:
+        kind: ``address`` (an existing scheduler), ``local``, ``slurm`` or ``pbs``.
+        address: the scheduler's address, for ``address``.
+        workers: the number of worker processes, for ``local``.
+    """
+
+    kind: str
+    address: str | None = None
+    workers: int | None = None
+
+    def __str__(self) -> str:
+        if self.kind == "address":
+            return str(self.address)
+        return f"local:{self.workers}" if self.kind == "local" else self.kind
+
+
+def parse_cluster(text: str) -> ClusterSpec:
+    """Parse ``tcp://HOST:PORT``, ``local:N``, ``local`` (a worker per core), ``slurm``, ``pbs``.
+
+    Raises:
+        SweepError: anything else, naming what was expected.
+    """
+    value = text.strip()
+    if value in ("slurm", "pbs"):
+        return ClusterSpec(value)
+    if value == "local":
+        return ClusterSpec("local", workers=os.cpu_count() or 1)
+    if value.startswith("local:"):
+        n = value.removeprefix("local:")
+        if not n.isdigit() or int(n) < 1:
+            raise SweepError(f"--cluster local:N needs N >= 1 worker processes (got {text!r})")
+        return ClusterSpec("local", workers=int(n))
+    if _ADDRESS.fullmatch(value):
+        return ClusterSpec("address", address=value)
+    raise SweepError(
+        f"--cluster must be tcp://HOST:PORT (a running 'dask scheduler'), local:N, slurm or pbs "
+        f"(got {text!r})"
+    )
+
+
+# -- in the worker ---------------------------------------------------------------------------
+
+
+class PinOneBlasThread(WorkerPlugin):
+    """Pins one BLAS/OpenMP thread in every worker, including workers that join later."""
+
+    name = "swarm-pin-one-blas-thread"
+
+    def setup(self, worker: Any) -> None:
+        from agents.blas import pin_one_blas_thread
+
+        pin_one_blas_thread()
+
+
+def mission_task(
+    run: dict[str, Any],
+    scenario: dict[str, Any] | None,
+    timeout_s: float,
+    fn: Callable[..., dict[str, str]] = run_one,
+) -> tuple[dict[str, str], dict[str, str]]:
+    """One mission in a Dask worker: ``(its row, {"address", "name"} of the worker)``.
+
+    Args:
+        run: the run spec's ``model_dump()``.
+        scenario: the scenario's content when ``run["scenario"]`` is a path, else ``None``.
+        timeout_s: the mission's wall-time limit.
+        fn: what runs the mission (``run_one``; tests pass stand-ins).
+    """
+    from distributed import get_worker
+
+    from agents.blas import pin_one_blas_thread
+
+    pin_one_blas_thread()
+    row = fn(run, timeout_s) if scenario is None else fn(run, timeout_s, scenario=scenario)
+    worker = get_worker()
+    return row, {"address": str(worker.address), "name": str(worker.name)}
+
+
+def scenario_contents(runs: list[RunSpec]) -> dict[str, dict[str, Any]]:
+    """The content of every scenario named by path in ``runs``, read here, on the driver.
+
+    Built-in names stay names: workers have the same package. A path becomes the validated
+    scenario's JSON, which workers rebuild with ``Scenario.model_validate``, exactly as a
+    mission's spawned processes do.
+
+    Raises:
+        ScenarioError: a scenario file is missing or invalid.
+    """
+    from scenarios import builtin_names, load_scenario
+
+    builtins = set(builtin_names())
+    return {
+        name: load_scenario(name).model_dump(mode="json")
+        for name in dict.fromkeys(r.scenario for r in runs)
+        if name not in builtins
+    }
+
+
+# -- on the driver ---------------------------------------------------------------------------
+
+
+@dataclass
+class _Tally:
+    """What the workers did: missions per worker address, and the most workers seen at once."""
+
+    ran_on: dict[str, dict[str, Any]] = field(default_factory=dict)
+    workers_max: int = 0
+    restarted: list[str] = field(default_factory=list)
+
+    def count(self, worker: Mapping[str, str]) -> None:
+        entry = self.ran_on.setdefault(
+            worker["address"], {"address": worker["address"], "name": worker["name"]}
+        )
+        entry["missions"] = entry.get("missions", 0) + 1
+
+
+class DaskExecutor:
+    """Runs a sweep's missions on a Dask cluster (see the module's docstring).
+
+    Args:
+        cluster: the parsed ``--cluster`` value.
+        batch: for ``slurm``/``pbs``, the jobs' :class:`swarm.sweep.jobqueue.BatchOptions`.
+        grace_s: the driver-side deadline's margin over the mission timeout.
+        task_fn: what a worker runs per mission (``run_one``; tests pass stand-ins).
+    """
+
+    def __init__(
+        self,
+        cluster: ClusterSpec,
+        batch: Any = None,
+        *,
+        grace_s: float = WATCHDOG_GRACE_S,
+        task_fn: Callable[..., dict[str, str]] = run_one,
+    ) -> None:
+        if cluster.kind in ("slurm", "pbs") and batch is None:
+            from swarm.sweep.jobqueue import BatchOptions
+
+            batch = BatchOptions()
+        self.cluster = cluster
+        self.batch = batch
+        self.grace_s = grace_s
+        self.task_fn = task_fn
+        self._address: str | None = cluster.address
+        self._workers_at_start: int | None = None
+        self._tally = _Tally()
+
+    def describe(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "kind": "dask",
+            "cluster": str(self.cluster),
+            "address": self._address,
+            "workers_at_start": self._workers_at_start,
+            "workers_max": self._tally.workers_max or None,
+            "ran_on": sorted(self._tally.ran_on.values(), key=lambda w: w["address"]),
+        }
+        if self._tally.restarted:
+            out["restarted"] = list(self._tally.restarted)
+        if self.batch is not None:
+            out["batch"] = self.batch.recorded()
+        return out
+
+    def run(self, todo: list[RunSpec], timeout_s: float, on_row: RowFn) -> None:
+        contents = scenario_contents(todo)
+        with self._client() as client:
+            client.register_plugin(PinOneBlasThread(), name=PinOneBlasThread.name)
+            self._address = str(client.scheduler.address)
+            self._workers_at_start = len(client.nthreads())
+            _Stream(client, self, contents, timeout_s, on_row).run(todo)
+
+    @contextlib.contextmanager
+    def _client(self) -> Iterator[Client]:
+        """A client of the cluster; a cluster this executor starts is closed afterwards."""
+        from agents.blas import pin_one_blas_thread
+
+        pin_one_blas_thread()  # workers started here inherit the environment it sets
+        spec = self.cluster
+        with (
+            _quiet_distributed(),
+            dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}),
+        ):
+            if spec.kind == "address":
+                try:
+                    client = Client(spec.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+                except (OSError, TimeoutError) as exc:
+                    raise PartLost(
+                        f"cannot reach the Dask scheduler at {spec.address} within "
+                        f"{CONNECT_TIMEOUT_S:g} s ({exc}); is 'dask scheduler' running there?"
+                    ) from None
+                with client:
+                    yield client
+                return
+            if spec.kind == "local":
+                cluster = LocalCluster(
+                    n_workers=spec.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.ERROR,
+                )
+            else:
+                from swarm.sweep.jobqueue import start_batch_cluster
+
+                cluster = start_batch_cluster(spec.kind, self.batch)
+            with cluster, Client(cluster, set_as_default=False) as client:
+                yield client
+
+
+@contextlib.contextmanager
+def _quiet_distributed() -> Iterator[None]:
+    """Dask's INFO chatter (every worker and client registering) only with ``swarm -v``."""
+    logger = logging.getLogger("distributed")
+    old = logger.level
+    if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
+        logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(old)
+
+
+class _Stream:
+    """The driver's loop: submit while a thread is free, write rows as missions end, enforce the
+    deadline, and turn what Dask reports into exactly one row per run."""
+
+    def __init__(
+        self,
+        client: Client,
+        owner: DaskExecutor,
+        contents: dict[str, dict[str, Any]],
+        timeout_s: float,
+        on_row: RowFn,
+    ) -> None:
+        self.client = client
+        self.owner = owner
+        self.contents = contents
+        self.timeout_s = timeout_s
+        self.limit_s = timeout_s + owner.grace_s
+        self.on_row = on_row
+        self.in_flight: dict[Any, RunSpec] = {}
+        self.started: dict[Any, float] = {}
+        self.tries: dict[str, int] = {}
+        self.done: Queue[Any] = Queue()  # futures that ended, put by Dask's callback thread
+
+    def run(self, todo: list[RunSpec]) -> None:
+        queue = deque(todo)
+        try:
+            while queue or self.in_flight:
+                threads = self._threads()
+                while queue and len(self.in_flight) < max(1, threads):
+                    self._submit(queue.popleft())
+                deadline = min(self.started.values()) + self.limit_s
+                wait_s = min(POLL_S, max(0.0, deadline - time.monotonic()))
+                with contextlib.suppress(Empty):
+                    self._finish(self.done.get(timeout=wait_s), queue)
+                    while True:  # every other mission that ended meanwhile
+                        self._finish(self.done.get_nowait(), queue)
+                if time.monotonic() >= deadline:
+                    self._overdue(queue, threads)
+        finally:
+            for fut in self.in_flight:
+                fut.cancel()
+
+    def _threads(self) -> int:
+        nthreads = self.client.nthreads()
+        self.owner._tally.workers_max = max(self.owner._tally.workers_max, len(nthreads))
+        return sum(nthreads.values())
+
+    def _submit(self, run: RunSpec) -> None:
+        fut = self.client.submit(
+            mission_task,
+            run.model_dump(),
+            self.contents.get(run.scenario),
+            self.timeout_s,
+            self.owner.task_fn,
+            key=f"mission-{uuid.uuid4().hex}",
+            pure=False,
+        )
+        self.in_flight[fut] = run
+        self.started[fut] = time.monotonic()
+        fut.add_done_callback(self.done.put)
+        self.tries[run.run_key] = self.tries.get(run.run_key, 0) + 1
+
+    def _finish(self, fut: Any, queue: deque[RunSpec]) -> None:
+        from distributed.scheduler import KilledWorker
+
+        run = self.in_flight.pop(fut, None)
+        self.started.pop(fut, None)
+        if run is None:
+            return
+        if fut.status == "cancelled":
+            if self.client.status != "running":
+                raise PartLost(f"lost the Dask scheduler at {self.owner._address}")
+            # The scheduler forgot it (e.g. it restarted): run it again, a bounded number of times.
+            if self.tries[run.run_key] < SOLO_TRIES:
+                queue.appendleft(run)
+                return
+            self.on_row(run, _failed(run, "CancelledError: the Dask scheduler dropped the task"))
+            return
+        try:
+            row, worker = fut.result()
+        except KilledWorker as exc:
+            n = exc.allowed_failures + 1
+            row = _failed(run, f"KilledWorker: the mission's worker died {n} times ({exc.task})")
+        except Exception as exc:  # the task could not run (unpicklable, import error in worker)
+            row = _failed(run, f"{type(exc).__name__}: {exc}")
+        else:
+            self.owner._tally.count(worker)
+        self.on_row(run, row)
+
+    def _overdue(self, queue: deque[RunSpec], threads: int) -> None:
+        """Cancel each mission past its deadline and restart its worker; run it once more."""
+        now = time.monotonic()
+        where = {key: addr for addr, keys in self.client.processing().items() for key in keys}
+        for fut in [f for f, t in self.started.items() if now - t >= self.limit_s]:
+            addr = where.get(fut.key)
+            if addr is None or threads == 0:  # not running anywhere yet: its clock starts anew
+                self.started[fut] = now
+                continue
+            run = self.in_flight.pop(fut)
+            self.started.pop(fut)
+            fut.cancel()
+            log.error("%s ran past %.0f s; restarting worker %s", run.run_key, self.limit_s, addr)
+            self.owner._tally.restarted.append(addr)
+            with contextlib.suppress(Exception):  # gone already: nothing left to stop
+                self.client.restart_workers([addr], timeout=60, raise_for_error=False)
+            if self.tries[run.run_key] < SOLO_TRIES:
+                queue.appendleft(run)
+            else:
+                msg = (
+                    f"MissionTimeout: the mission's worker was restarted after {self.limit_s:g} s "
+                    f"(also when the mission ran again)"
+                )
+                self.on_row(run, _failed(run, msg))
+
+
+def _failed(run: RunSpec, error: str) -> dict[str, str]:
+    return {**spec_cells(run), "status": "failed", "error": cell(error)}
