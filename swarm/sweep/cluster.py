@@ -278,7 +278,10 @@ class DaskExecutor:
                     n_workers=spec.workers,
                     threads_per_worker=1,
                     processes=True,
-                    dashboard_address=None,
+                    # no dashboard; the scheduler's HTTP server (health, metrics) is started
+                    # anyway, so on a free port rather than 8787, where two sweeps would clash
+                    dashboard_address=":0",
+                    scheduler_kwargs={"dashboard": False},
                     silence_logs=logging.ERROR,
                 )
             else:
@@ -340,6 +343,8 @@ class _Stream:
                         self._finish(self.done.get_nowait(), queue)
                 if time.monotonic() >= deadline:
                     self._overdue(queue, threads)
+        except OSError as exc:  # CommClosedError too: the scheduler is gone
+            raise PartLost(f"lost the Dask scheduler at {self.owner._address} ({exc})") from None
         finally:
             for fut in self.in_flight:
                 fut.cancel()

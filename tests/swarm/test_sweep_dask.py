@@ -81,7 +81,8 @@ def dask_processes(tmp_path: Path) -> Iterator[DaskProcesses]:
         procs.scheduler = subprocess.Popen(
             [
                 *(BIN / "dask", "scheduler", "--host", "127.0.0.1", "--port", "0"),
-                *("--no-dashboard", "--scheduler-file", str(sched_file)),
+                *("--no-dashboard", "--dashboard-address", "127.0.0.1:0"),
+                *("--scheduler-file", str(sched_file)),
             ],
             **common,
         )
