@@ -25,7 +25,8 @@ How the driver keeps the pool's guarantees:
   (``Scenario.model_dump``), so workers need only the installed package; the run spec, and so
   its run key and ``spec_scenario`` cell, are sent unchanged;
 - every worker pins one BLAS thread (a worker plugin, and the environment of the workers this
-  module starts).
+  module starts) and gets glibc's usual malloc thresholds back from Dask's memory-trimming
+  setting, which made missions ~20 % slower (:func:`prepare_worker_process`).
 
 This module imports ``distributed``: import it only when a cluster is asked for (the ``cluster``
 extra); :func:`parse_cluster` is the entry point that says what to install when it is missing.
@@ -34,6 +35,7 @@ extra); :func:`parse_cluster` is the entry point that says what to install when 
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import os
 import re
@@ -58,7 +60,7 @@ __all__ = [
     "ALLOWED_FAILURES",
     "ClusterSpec",
     "DaskExecutor",
-    "PinOneBlasThread",
+    "SweepWorkerSetup",
     "parse_cluster",
     "scenario_contents",
 ]
@@ -72,6 +74,8 @@ CONNECT_TIMEOUT_S = 30.0
 """How long the driver tries to reach an existing scheduler."""
 POLL_S = 5.0
 """The longest the driver waits between looks at the cluster (new workers, deadlines)."""
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
+"""glibc's ``mallopt`` parameter numbers (``malloc.h``)."""
 SOLO_TRIES = 2
 """A mission that runs past its deadline is tried this many times in all."""
 
@@ -125,15 +129,44 @@ def parse_cluster(text: str) -> ClusterSpec:
 # -- in the worker ---------------------------------------------------------------------------
 
 
-class PinOneBlasThread(WorkerPlugin):
-    """Pins one BLAS/OpenMP thread in every worker, including workers that join later."""
+def prepare_worker_process() -> None:
+    """One BLAS/OpenMP thread, and glibc's malloc thresholds back to their usual ceilings.
 
-    name = "swarm-pin-one-blas-thread"
+    Dask's nanny starts each worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (so freed memory goes
+    back to the OS at once and its memory accounting stays close), which also stops glibc from
+    raising its mmap threshold: every array over 128 KiB is then a fresh ``mmap`` and its page
+    faults. Missions allocate many such arrays: a case2 mission took 0.46 s with that setting
+    against 0.38 s without, in one process here. ``mallopt`` to glibc's own dynamic ceilings
+    (32 MiB mmap threshold, twice that for trimming) gives the 0.38 s back, whoever started the
+    worker. Not glibc (macOS, musl): nothing to do.
+    """
+    from agents.blas import pin_one_blas_thread
+
+    pin_one_blas_thread()
+    mallopt = _mallopt()
+    if mallopt is not None:
+        mallopt(M_MMAP_THRESHOLD, 32 << 20)
+        mallopt(M_TRIM_THRESHOLD, 64 << 20)
+
+
+@functools.cache
+def _mallopt() -> Callable[[int, int], int] | None:
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None).mallopt  # this process's own symbols, libc's among them
+    except (OSError, AttributeError):
+        return None
+
+
+class SweepWorkerSetup(WorkerPlugin):
+    """Runs :func:`prepare_worker_process` in every worker, including those that join later or
+    restart."""
+
+    name = "swarm-sweep-worker-setup"
 
     def setup(self, worker: Any) -> None:
-        from agents.blas import pin_one_blas_thread
-
-        pin_one_blas_thread()
+        prepare_worker_process()
 
 
 def mission_task(
@@ -152,9 +185,7 @@ def mission_task(
     """
     from distributed import get_worker
 
-    from agents.blas import pin_one_blas_thread
-
-    pin_one_blas_thread()
+    prepare_worker_process()  # cheap and idempotent; the plugin may not have run yet
     row = fn(run, timeout_s) if scenario is None else fn(run, timeout_s, scenario=scenario)
     worker = get_worker()
     return row, {"address": str(worker.address), "name": str(worker.name)}
@@ -246,7 +277,7 @@ class DaskExecutor:
     def run(self, todo: list[RunSpec], timeout_s: float, on_row: RowFn) -> None:
         contents = scenario_contents(todo)
         with self._client() as client:
-            client.register_plugin(PinOneBlasThread(), name=PinOneBlasThread.name)
+            client.register_plugin(SweepWorkerSetup(), name=SweepWorkerSetup.name)
             self._address = str(client.scheduler.address)
             self._workers_at_start = len(client.nthreads())
             _Stream(client, self, contents, timeout_s, on_row).run(todo)
