@@ -336,6 +336,17 @@ def test_unknown_option_in_the_cluster_config(tmp_path: Path) -> None:
         BatchOptions.from_sources("slurm", {}, conf)
 
 
+def test_dask_is_imported_only_for_a_cluster() -> None:
+    code = (
+        "import sys; import swarm.sweep, swarm.cli.sweep; "
+        "print('distributed' in sys.modules, 'dask' in sys.modules)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT
+    )
+    assert out.stdout.split() == ["False", "False"]
+
+
 def test_an_unreachable_scheduler_is_one_error_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
