@@ -11,9 +11,11 @@ local process pool; everything else (the CSV, resume, the progress bar, ``sweep.
 
 How the driver keeps the pool's guarantees:
 
-- one task per mission (``Client.submit``, ``pure=False``), at most as many in flight as the
-  workers have threads, so a row comes back (and is flushed) as each mission ends, and a
-  mission's driver-side clock starts when a thread is free for it;
+- one task per mission (``Client.submit``, ``pure=False``), as many running as the workers have
+  threads and, where the scheduler's ``worker-saturation`` is 1 (clusters this module starts;
+  ``dask scheduler`` as docs/cli.md says), as many again queued in the scheduler, so a worker
+  goes on at once; a row comes back (and is flushed) as each mission ends; a mission's
+  driver-side clock starts when its worker reports that it started it;
 - a worker that dies: Dask runs its mission again elsewhere; one that kills ``allowed_failures
   + 1`` workers (clusters this module starts: 1, so two tries like the pool) ends as a
   ``KilledWorker`` failed row. The driver writes a run key at most once whatever Dask reports;
@@ -37,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import logging
+import math
 import os
 import re
 import time
@@ -70,12 +73,17 @@ log = logging.getLogger(__name__)
 ALLOWED_FAILURES = 1
 """Workers a mission may kill before it is a failed row, on the clusters this module starts (an
 existing scheduler keeps its own ``distributed.scheduler.allowed-failures``, default 3)."""
+WORKER_SATURATION = 1.0
+"""Tasks a worker holds per thread, on the clusters this module starts (Dask's default 1.1 lets
+a single-threaded worker hold two, and a worker that dies then charges both missions)."""
 CONNECT_TIMEOUT_S = 30.0
 """How long the driver tries to reach an existing scheduler."""
 POLL_S = 5.0
 """The longest the driver waits between looks at the cluster (new workers, deadlines)."""
 M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3
 """glibc's ``mallopt`` parameter numbers (``malloc.h``)."""
+RESTART_TIMEOUT_S = 30.0
+"""How long a nanny may take to end a stuck worker's process."""
 SOLO_TRIES = 2
 """A mission that runs past its deadline is tried this many times in all."""
 
@@ -174,6 +182,7 @@ def mission_task(
     scenario: dict[str, Any] | None,
     timeout_s: float,
     fn: Callable[..., dict[str, str]] = run_one,
+    topic: str | None = None,
 ) -> tuple[dict[str, str], dict[str, str]]:
     """One mission in a Dask worker: ``(its row, {"address", "name"} of the worker)``.
 
@@ -182,12 +191,16 @@ def mission_task(
         scenario: the scenario's content when ``run["scenario"]`` is a path, else ``None``.
         timeout_s: the mission's wall-time limit.
         fn: what runs the mission (``run_one``; tests pass stand-ins).
+        topic: where to log ``{"key", "worker"}`` as the mission starts (the driver's deadline
+            clock starts then).
     """
     from distributed import get_worker
 
+    worker = get_worker()
+    if topic is not None:
+        worker.log_event(topic, {"key": worker.get_current_task(), "worker": worker.address})
     prepare_worker_process()  # cheap and idempotent; the plugin may not have run yet
     row = fn(run, timeout_s) if scenario is None else fn(run, timeout_s, scenario=scenario)
-    worker = get_worker()
     return row, {"address": str(worker.address), "name": str(worker.name)}
 
 
@@ -291,7 +304,12 @@ class DaskExecutor:
         spec = self.cluster
         with (
             _quiet_distributed(),
-            dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}),
+            dask.config.set(
+                {
+                    "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                    "distributed.scheduler.worker-saturation": WORKER_SATURATION,
+                }
+            ),
         ):
             if spec.kind == "address":
                 try:
@@ -337,8 +355,15 @@ def _quiet_distributed() -> Iterator[None]:
 
 
 class _Stream:
-    """The driver's loop: submit while a thread is free, write rows as missions end, enforce the
-    deadline, and turn what Dask reports into exactly one row per run."""
+    """The driver's loop: keep every worker thread busy and one mission queued per thread, write
+    rows as missions end, enforce the deadline, and turn what Dask reports into exactly one row
+    per run.
+
+    A mission's deadline runs from when a worker starts it: the task logs a start event on a
+    topic of this session, which the scheduler forwards here (:meth:`_on_start`). The queued
+    missions (waiting in the scheduler for a free thread) so have no clock yet, and a worker
+    takes the next one without a round trip to the driver.
+    """
 
     def __init__(
         self,
@@ -355,30 +380,46 @@ class _Stream:
         self.limit_s = timeout_s + owner.grace_s
         self.on_row = on_row
         self.in_flight: dict[Any, RunSpec] = {}
-        self.started: dict[Any, float] = {}
+        self.started: dict[str, tuple[float, str]] = {}  # task key -> (monotonic, worker)
         self.tries: dict[str, int] = {}
         self.done: Queue[Any] = Queue()  # futures that ended, put by Dask's callback thread
+        self.topic = f"swarm-mission-start-{uuid.uuid4().hex}"
+        self.queued_per_thread = 1 if _saturation(client) <= 1.0 else 0
 
     def run(self, todo: list[RunSpec]) -> None:
         queue = deque(todo)
+        self.client.subscribe_topic(self.topic, self._on_start)
         try:
             while queue or self.in_flight:
                 threads = self._threads()
-                while queue and len(self.in_flight) < max(1, threads):
+                while queue and len(self.in_flight) < max(
+                    1, threads * (1 + self.queued_per_thread)
+                ):
                     self._submit(queue.popleft())
-                deadline = min(self.started.values()) + self.limit_s
+                deadline = self._deadline()
                 wait_s = min(POLL_S, max(0.0, deadline - time.monotonic()))
                 with contextlib.suppress(Empty):
                     self._finish(self.done.get(timeout=wait_s), queue)
                     while True:  # every other mission that ended meanwhile
                         self._finish(self.done.get_nowait(), queue)
-                if time.monotonic() >= deadline:
-                    self._overdue(queue, threads)
+                if time.monotonic() >= self._deadline():
+                    self._overdue(queue)
         except OSError as exc:  # CommClosedError too: the scheduler is gone
             raise PartLost(f"lost the Dask scheduler at {self.owner._address} ({exc})") from None
         finally:
             for fut in self.in_flight:
                 fut.cancel()
+            with contextlib.suppress(Exception):
+                self.client.unsubscribe_topic(self.topic)
+
+    def _on_start(self, event: tuple[float, Any]) -> None:
+        """A worker started a mission (in the client's event-loop thread)."""
+        msg = event[1]
+        self.started[msg["key"]] = (time.monotonic(), msg["worker"])
+
+    def _deadline(self) -> float:
+        starts = [self.started[f.key][0] for f in self.in_flight if f.key in self.started]
+        return min(starts, default=math.inf) + self.limit_s
 
     def _threads(self) -> int:
         nthreads = self.client.nthreads()
@@ -392,11 +433,11 @@ class _Stream:
             self.contents.get(run.scenario),
             self.timeout_s,
             self.owner.task_fn,
+            self.topic,
             key=f"mission-{uuid.uuid4().hex}",
             pure=False,
         )
         self.in_flight[fut] = run
-        self.started[fut] = time.monotonic()
         fut.add_done_callback(self.done.put)
         self.tries[run.run_key] = self.tries.get(run.run_key, 0) + 1
 
@@ -404,7 +445,7 @@ class _Stream:
         from distributed.scheduler import KilledWorker
 
         run = self.in_flight.pop(fut, None)
-        self.started.pop(fut, None)
+        self.started.pop(fut.key, None)
         if run is None:
             return
         if fut.status == "cancelled":
@@ -427,22 +468,28 @@ class _Stream:
             self.owner._tally.count(worker)
         self.on_row(run, row)
 
-    def _overdue(self, queue: deque[RunSpec], threads: int) -> None:
+    def _overdue(self, queue: deque[RunSpec]) -> None:
         """Cancel each mission past its deadline and restart its worker; run it once more."""
         now = time.monotonic()
+        late = [
+            f
+            for f in self.in_flight
+            if f.key in self.started and now - self.started[f.key][0] >= self.limit_s
+        ]
+        if not late:
+            return
         where = {key: addr for addr, keys in self.client.processing().items() for key in keys}
-        for fut in [f for f, t in self.started.items() if now - t >= self.limit_s]:
-            addr = where.get(fut.key)
-            if addr is None or threads == 0:  # not running anywhere yet: its clock starts anew
-                self.started[fut] = now
+        for fut in late:
+            addr = self.started[fut.key][1]
+            if where.get(fut.key) != addr:  # its worker died and Dask moved it: a start is due
+                del self.started[fut.key]
                 continue
             run = self.in_flight.pop(fut)
-            self.started.pop(fut)
+            del self.started[fut.key]
             fut.cancel()
             log.error("%s ran past %.0f s; restarting worker %s", run.run_key, self.limit_s, addr)
             self.owner._tally.restarted.append(addr)
-            with contextlib.suppress(Exception):  # gone already: nothing left to stop
-                self.client.restart_workers([addr], timeout=60, raise_for_error=False)
+            _restart_worker(self.client, addr)
             if self.tries[run.run_key] < SOLO_TRIES:
                 queue.appendleft(run)
             else:
@@ -451,6 +498,42 @@ class _Stream:
                     f"(also when the mission ran again)"
                 )
                 self.on_row(run, _failed(run, msg))
+
+
+def _restart_worker(client: Client, addr: str) -> None:
+    """Have ``addr``'s nanny kill and restart its process (a worker without one is ended).
+
+    Through the nanny, a separate process, so it works even if the mission holds the GIL. The
+    scheduler's own handler, as ``Client.restart_workers`` calls it, but without waiting for the
+    worker to come back: Dask counts all workers for that, so with a second restart in flight
+    it can wait out its whole timeout; the sweep needs only the other workers meanwhile.
+    """
+    try:
+        client.sync(
+            client.scheduler.restart_workers,
+            workers=[addr],
+            timeout=RESTART_TIMEOUT_S,
+            wait_for_workers=False,
+            on_error="return",
+            stimulus_id=f"swarm-sweep-deadline-{time.time()}",
+        )
+    except TypeError:  # a scheduler without those options
+        with contextlib.suppress(Exception):
+            client.restart_workers([addr], timeout=RESTART_TIMEOUT_S, raise_for_error=False)
+    except Exception as exc:  # gone already: nothing left to stop
+        log.warning("could not restart worker %s: %s", addr, exc)
+
+
+def _saturation(client: Client) -> float:
+    """The scheduler's ``worker-saturation``. Missions are queued ahead only where it is at most
+    1: the scheduler then keeps them until a thread is free, where above 1 it would hand a busy
+    worker a second mission, which its death would charge too (and ``inf`` queues nothing)."""
+    try:  # a lambda, pickled by value: the scheduler need not have this package
+        return float(
+            client.run_on_scheduler(lambda dask_scheduler: dask_scheduler.WORKER_SATURATION)
+        )
+    except Exception:  # an old or locked-down scheduler: do not queue ahead
+        return math.inf
 
 
 def _failed(run: RunSpec, error: str) -> dict[str, str]:

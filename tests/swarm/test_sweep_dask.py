@@ -58,6 +58,7 @@ class DaskProcesses:
 def _env() -> dict[str, str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env["DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES"] = "1"  # as docs/cli.md advises
+    env["DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION"] = "1.0"
     return env
 
 
