@@ -29,3 +29,9 @@ def stuck_on_one_seed(run: dict, timeout_s: float) -> dict[str, str]:
     spec = RunSpec.model_validate(run)
     time.sleep(600.0 if spec.seed == STUCK_SEED else 0.2)
     return {**spec_cells(spec), "status": "ok"}
+
+
+def half_a_second(run: dict, timeout_s: float) -> dict[str, str]:
+    """A row for every run, after 0.5 s of wall time."""
+    time.sleep(0.5)
+    return {**spec_cells(RunSpec.model_validate(run)), "status": "ok"}

@@ -265,6 +265,19 @@ def test_a_stuck_mission_restarts_its_worker_at_the_deadline() -> None:
     assert len(executor.describe()["restarted"]) == 2
 
 
+def test_the_deadline_runs_from_the_start_not_from_the_queue() -> None:
+    from tests.swarm.sweep_workers import half_a_second
+
+    # One worker, one mission running and one queued: each queued mission waits 0.5 s and runs
+    # 0.5 s, past the 0.8 s limit if its clock started when it was submitted.
+    runs = expand(Sweep.parse({"scenarios": ["case2"], "seeds": "0-3"}))
+    rows: list[dict[str, str]] = []
+    executor = DaskExecutor(parse_cluster("local:1"), grace_s=0.4, task_fn=half_a_second)
+    executor.run(runs, 0.4, lambda run, row: rows.append(row))
+    assert [r["status"] for r in rows] == ["ok"] * 4
+    assert "restarted" not in executor.describe()
+
+
 # -- the command line and the batch job scripts -----------------------------------------------
 
 
