@@ -31,7 +31,7 @@ How the driver keeps the pool's guarantees:
   setting, which made missions ~20 % slower (:func:`prepare_worker_process`).
 
 This module imports ``distributed``: import it only when a cluster is asked for (the ``cluster``
-extra); :func:`parse_cluster` is the entry point that says what to install when it is missing.
+extra); ``swarm sweep --cluster`` says what to install when it is missing.
 """
 
 from __future__ import annotations
@@ -64,7 +64,9 @@ __all__ = [
     "ClusterSpec",
     "DaskExecutor",
     "SweepWorkerSetup",
+    "mission_task",
     "parse_cluster",
+    "prepare_worker_process",
     "scenario_contents",
 ]
 
