@@ -28,7 +28,8 @@ How the driver keeps the pool's guarantees:
   its run key and ``spec_scenario`` cell, are sent unchanged;
 - every worker pins one BLAS thread (a worker plugin, and the environment of the workers this
   module starts) and gets glibc's usual malloc thresholds back from Dask's memory-trimming
-  setting, which made missions ~20 % slower (:func:`prepare_worker_process`).
+  setting, which made missions ~20 % slower (:func:`prepare_worker_process`), and has its
+  statistical profiler off, which can deadlock a mission on Python 3.11 (:func:`stop_profiler`).
 
 This module imports ``distributed``: import it only when a cluster is asked for (the ``cluster``
 extra); ``swarm sweep --cluster`` says what to install when it is missing.
@@ -42,6 +43,7 @@ import logging
 import math
 import os
 import re
+import threading
 import time
 import uuid
 from collections import deque
@@ -68,6 +70,7 @@ __all__ = [
     "parse_cluster",
     "prepare_worker_process",
     "scenario_contents",
+    "stop_profiler",
 ]
 
 log = logging.getLogger(__name__)
@@ -169,14 +172,45 @@ def _mallopt() -> Callable[[int, int], int] | None:
         return None
 
 
+def stop_profiler(worker: Any, wait_s: float = 0.0) -> None:
+    """Stop the worker's statistical profiler, in its event loop.
+
+    Every 10 ms it calls ``sys._current_frames()``, which on Python 3.11 can deadlock a process
+    whose other threads start threads, as a mission does (CPython issue 106883: a garbage
+    collection inside it runs finalizers while the thread-state lock is held). A sweep here hung
+    that way: the worker's loop in ``trigger_profile``, the mission in ``Thread.start``. Only
+    the dashboard's profile page needs it.
+
+    Args:
+        worker: the Dask worker.
+        wait_s: from a task thread, wait up to this long for the loop to have stopped it (never
+            from the loop itself, which would wait for itself).
+    """
+    callbacks = getattr(worker, "periodic_callbacks", {})
+    running = [callbacks[n] for n in ("profile", "profile-cycle") if n in callbacks]
+    if not any(pc.is_running() for pc in running):
+        return
+    stopped = threading.Event()
+
+    def stop() -> None:
+        for pc in running:
+            pc.stop()
+        stopped.set()
+
+    worker.loop.add_callback(stop)
+    if wait_s > 0:
+        stopped.wait(wait_s)
+
+
 class SweepWorkerSetup(WorkerPlugin):
-    """Runs :func:`prepare_worker_process` in every worker, including those that join later or
-    restart."""
+    """Runs :func:`prepare_worker_process` and :func:`stop_profiler` in every worker, including
+    those that join later or restart."""
 
     name = "swarm-sweep-worker-setup"
 
     def setup(self, worker: Any) -> None:
         prepare_worker_process()
+        stop_profiler(worker)
 
 
 def mission_task(
@@ -202,6 +236,7 @@ def mission_task(
     if topic is not None:
         worker.log_event(topic, {"key": worker.get_current_task(), "worker": worker.address})
     prepare_worker_process()  # cheap and idempotent; the plugin may not have run yet
+    stop_profiler(worker, wait_s=1.0)  # a restarted worker has it running again
     row = fn(run, timeout_s) if scenario is None else fn(run, timeout_s, scenario=scenario)
     return row, {"address": str(worker.address), "name": str(worker.name)}
 
@@ -310,6 +345,7 @@ class DaskExecutor:
                 {
                     "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                     "distributed.scheduler.worker-saturation": WORKER_SATURATION,
+                    "distributed.worker.profile.enabled": False,  # see stop_profiler
                 }
             ),
         ):

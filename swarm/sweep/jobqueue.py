@@ -47,6 +47,8 @@ PLACEHOLDER_ADDRESS = "tcp://<scheduler-address>:8786"
 """The scheduler address shown in a printed job script (the real one is known at start-up)."""
 BLAS_PROLOGUE = "export " + " ".join(f"{var}=1" for var in BLAS_ENV)
 """The first line of every job's prologue: one BLAS thread per worker process."""
+PROFILER_PROLOGUE = "export DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"
+"""The second: no statistical profiler in the workers (``swarm.sweep.cluster.stop_profiler``)."""
 
 
 class BatchOptions(BaseModel):
@@ -161,8 +163,8 @@ def _job_keywords(kind: str) -> set[str]:
 def job_kwargs(kind: str, options: BatchOptions) -> dict[str, Any]:
     """The keyword arguments of dask-jobqueue's cluster class for ``options``.
 
-    One thread per worker process (``processes`` defaults to ``cores``), and the BLAS pin first
-    in the job's prologue.
+    One thread per worker process (``processes`` defaults to ``cores``), and the BLAS pin and
+    the profiler's switch first in the job's prologue.
     """
     kw: dict[str, Any] = dict(options.extra)
     for key in ("cores", "memory", "walltime", "queue", "processes"):
@@ -172,7 +174,7 @@ def job_kwargs(kind: str, options: BatchOptions) -> dict[str, Any]:
     if "processes" not in kw and options.cores is not None:
         kw["processes"] = options.cores
     prologue = list(kw.get("job_script_prologue") or [])
-    kw["job_script_prologue"] = [BLAS_PROLOGUE, *prologue]
+    kw["job_script_prologue"] = [BLAS_PROLOGUE, PROFILER_PROLOGUE, *prologue]
     return kw
 
 

@@ -158,6 +158,23 @@ def test_rows_match_the_local_pool_and_scenario_files_travel_as_content(
     assert {w["name"] for w in ex["ran_on"]} <= {"w0", "w1"}
     pool_session = json.loads((tmp_path / "pool" / "sweep.json").read_text())["sessions"][-1]
     assert pool_session["executor"] == {"kind": "local-pool", "jobs": 2}
+    # the workers, started by hand with Dask's defaults, were set up by the sweep's plugin
+    assert set(_worker_state(dask_processes.address).values()) == {(1, False)}
+
+
+def _state(dask_worker) -> tuple[int, bool]:
+    from threadpoolctl import threadpool_info
+
+    blas = max(i["num_threads"] for i in threadpool_info())
+    return blas, dask_worker.periodic_callbacks["profile"].is_running()
+
+
+def _worker_state(address: str) -> dict[str, tuple[int, bool]]:
+    """(BLAS threads, statistical profiler running) in each worker."""
+    from distributed import Client
+
+    with Client(address, timeout=30, set_as_default=False) as client:
+        return {k: tuple(v) for k, v in client.run(_state).items()}
 
 
 # -- SIGKILL ----------------------------------------------------------------------------------
@@ -300,6 +317,7 @@ def test_slurm_job_script_from_flags_over_the_config_file(
         "#SBATCH --mem=8G",
         "#SBATCH -t 00:30:00",  # the file's, no flag given
         "export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1",
+        "export DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False",
         "source /opt/swarm/bin/activate",
     ]:
         assert line in script.splitlines(), line
