@@ -204,19 +204,25 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(r.run_key)
         print(f"{len(runs)} missions -> {out}", file=sys.stderr)
         return 0
-    check_runs(runs)
-    print(f"sweep {sweep.name}: {len(runs)} missions -> {out}/{RESULTS_CSV}", file=sys.stderr)
-    s = run_sweep(
-        sweep,
-        out,
-        jobs=args.jobs,
-        progress=not args.quiet,
-        extend=args.extend,
-        retry_failed=args.retry_failed,
-        timeout_s=args.timeout,
-        command=_command_line(),
-        executor=executor,
-    )
+    if executor is not None:
+        executor.start()  # the cluster starts while the grid is checked
+    try:
+        check_runs(runs)
+        print(f"sweep {sweep.name}: {len(runs)} missions -> {out}/{RESULTS_CSV}", file=sys.stderr)
+        s = run_sweep(
+            sweep,
+            out,
+            jobs=args.jobs,
+            progress=not args.quiet,
+            extend=args.extend,
+            retry_failed=args.retry_failed,
+            timeout_s=args.timeout,
+            command=_command_line(),
+            executor=executor,
+        )
+    finally:
+        if executor is not None:
+            executor.close()  # when run_sweep had nothing to run
     print(
         f"{s.ran} run, {s.skipped} already done, {s.failed} failed, {s.wall_s:.1f} s wall",
         file=sys.stderr,

@@ -308,6 +308,10 @@ class DaskExecutor:
         self._address: str | None = cluster.address
         self._workers_at_start: int | None = None
         self._tally = _Tally()
+        self._opening: threading.Thread | None = None
+        self._opened: _Opened | None = None
+        self._open_error: BaseException | None = None
+        self._cluster: Any = None
 
     def describe(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -324,59 +328,136 @@ class DaskExecutor:
             out["batch"] = self.batch.recorded()
         return out
 
+    def start(self) -> DaskExecutor:
+        """Begin connecting to the cluster (or starting it) in the background, so that its
+        start-up overlaps the driver's own (checking the grid, reading the CSV); :meth:`run`
+        waits for it. Optional: :meth:`run` starts it too. Idempotent.
+
+        Returns:
+            This executor.
+        """
+        if self._opening is None:
+            self._open_error = None
+            self._opening = threading.Thread(
+                target=self._open_in_background, name="swarm-dask-open", daemon=True
+            )
+            self._opening.start()
+        return self
+
+    def close(self) -> None:
+        """Close the client, and the cluster if this executor started it. Idempotent."""
+        if self._opening is not None:
+            self._opening.join()
+            self._opening = None
+        opened, self._opened = self._opened, None
+        if opened is not None:
+            opened.close()
+
     def run(self, todo: list[RunSpec], timeout_s: float, on_row: RowFn) -> None:
+        """Run ``todo`` on the cluster, then close it (see :meth:`start`).
+
+        Raises:
+            PartLost: the scheduler is unreachable, or went away (rows so far are kept).
+            SweepError: dask-jobqueue rejects the batch options.
+        """
         contents = scenario_contents(todo)
-        with self._client() as client:
-            client.register_plugin(SweepWorkerSetup(), name=SweepWorkerSetup.name)
+        try:
+            client = self._client()
             self._address = str(client.scheduler.address)
             self._workers_at_start = len(client.nthreads())
             _Stream(client, self, contents, timeout_s, on_row).run(todo)
+        finally:
+            self.close()
 
-    @contextlib.contextmanager
-    def _client(self) -> Iterator[Client]:
-        """A client of the cluster; a cluster this executor starts is closed afterwards."""
+    def _client(self) -> Client:
+        self.start()
+        assert self._opening is not None
+        self._opening.join()
+        if self._open_error is not None:
+            error, self._open_error = self._open_error, None
+            self._opening = None
+            raise error
+        assert self._opened is not None
+        return self._opened.client
+
+    def _open_in_background(self) -> None:
+        try:
+            self._opened = self._open()
+        except BaseException as exc:  # handed to the thread that waits for it
+            self._open_error = exc
+
+    def _open(self) -> _Opened:
+        """A client of the cluster (started here for local/slurm/pbs), workers set up."""
         from agents.blas import pin_one_blas_thread
 
         pin_one_blas_thread()  # workers started here inherit the environment it sets
         spec = self.cluster
-        with (
-            _quiet_distributed(),
-            dask.config.set(
+        stack = contextlib.ExitStack()
+        try:
+            stack.enter_context(_quiet_distributed())
+            # read once, when the scheduler and the nannies are made
+            with dask.config.set(
                 {
                     "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
                     "distributed.scheduler.worker-saturation": WORKER_SATURATION,
                     "distributed.worker.profile.enabled": False,  # see stop_profiler
                 }
-            ),
-        ):
-            if spec.kind == "address":
-                try:
-                    client = Client(spec.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-                except (OSError, TimeoutError) as exc:
-                    raise PartLost(
-                        f"cannot reach the Dask scheduler at {spec.address} within "
-                        f"{CONNECT_TIMEOUT_S:g} s ({exc}); is 'dask scheduler' running there?"
-                    ) from None
-                with client:
-                    yield client
-                return
-            if spec.kind == "local":
-                cluster = LocalCluster(
-                    n_workers=spec.workers,
-                    threads_per_worker=1,
-                    processes=True,
-                    # no dashboard; the scheduler's HTTP server (health, metrics) is started
-                    # anyway, so on a free port rather than 8787, where two sweeps would clash
-                    dashboard_address=":0",
-                    scheduler_kwargs={"dashboard": False},
-                    silence_logs=logging.ERROR,
-                )
-            else:
-                from swarm.sweep.jobqueue import start_batch_cluster
+            ):
+                if spec.kind == "address":
+                    try:
+                        client = Client(
+                            spec.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False
+                        )
+                    except (OSError, TimeoutError) as exc:
+                        raise PartLost(
+                            f"cannot reach the Dask scheduler at {spec.address} within "
+                            f"{CONNECT_TIMEOUT_S:g} s ({exc}); is 'dask scheduler' running there?"
+                        ) from None
+                else:
+                    stack.enter_context(self._start_cluster())
+                    client = Client(self._cluster, set_as_default=False)
+            stack.enter_context(client)
+            client.register_plugin(SweepWorkerSetup(), name=SweepWorkerSetup.name)
+        except BaseException:
+            stack.close()
+            raise
+        return _Opened(client, stack)
 
-                cluster = start_batch_cluster(spec.kind, self.batch)
-            with cluster, Client(cluster, set_as_default=False) as client:
-                yield client
+    @contextlib.contextmanager
+    def _start_cluster(self) -> Iterator[None]:
+        spec = self.cluster
+        if spec.kind == "local":
+            cluster = LocalCluster(
+                n_workers=spec.workers,
+                threads_per_worker=1,
+                processes=True,
+                # no dashboard; the scheduler's HTTP server (health, metrics) is started anyway,
+                # so on a free port rather than 8787, where two sweeps would clash
+                dashboard_address=":0",
+                scheduler_kwargs={"dashboard": False},
+                silence_logs=logging.ERROR,
+            )
+        else:
+            from swarm.sweep.jobqueue import start_batch_cluster
+
+            cluster = start_batch_cluster(spec.kind, self.batch)
+        self._cluster = cluster
+        try:
+            with cluster:
+                yield
+        finally:
+            self._cluster = None
+
+
+@dataclass
+class _Opened:
+    """An open client and what closes it (and the cluster, if it was started here)."""
+
+    client: Client
+    stack: contextlib.ExitStack
+
+    def close(self) -> None:
+        self.stack.close()
 
 
 @contextlib.contextmanager
