@@ -295,6 +295,20 @@ def test_the_deadline_runs_from_the_start_not_from_the_queue() -> None:
     assert "restarted" not in executor.describe()
 
 
+def test_a_sweep_with_nothing_left_to_run_closes_its_cluster(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import threading
+
+    argv = ["sweep", "--scenario", "smoke", "--out", str(tmp_path), "--quiet", "--no-plot"]
+    assert main([*argv, "--jobs", "0"]) == 0
+    capsys.readouterr()
+    assert main([*argv, "--cluster", "local:1"]) == 0  # started in the background, then closed
+    assert "0 run, 1 already done" in capsys.readouterr().err
+    assert not [t for t in threading.enumerate() if t.name == "swarm-dask-open"]
+    assert len(_rows(tmp_path)) == 1
+
+
 # -- the command line and the batch job scripts -----------------------------------------------
 
 
