@@ -1,5 +1,7 @@
-"""Sweeps: grids of missions (``grid``: pure expansion), their execution (``execute``), the
-append-only results table (``table``) and the paper's predefined studies (``studies``)."""
+"""Sweeps: grids of missions (``grid``: pure expansion), their execution (``execute``: the local
+pool; ``cluster`` and ``jobqueue``: Dask, imported only when asked for, as Dask is an optional
+extra), the append-only results table (``table``) and the paper's predefined studies
+(``studies``)."""
 
 from __future__ import annotations
 
@@ -9,8 +11,10 @@ _EXPORTS: dict[str, str] = {
     "RESULTS_CSV": "swarm.sweep.table",
     "STUDIES": "swarm.sweep.studies",
     "SWEEP_JSON": "swarm.sweep.table",
+    "LocalPool": "swarm.sweep.execute",
     "RunSpec": "swarm.sweep.grid",
     "Sweep": "swarm.sweep.grid",
+    "SweepExecutor": "swarm.sweep.execute",
     "SweepGrid": "swarm.sweep.grid",
     "SweepSummary": "swarm.sweep.execute",
     "expand": "swarm.sweep.grid",
