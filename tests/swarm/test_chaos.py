@@ -8,6 +8,7 @@ docstring, the one asserted is the fix.
 
 from __future__ import annotations
 
+import asyncio
 import json
 import signal
 import socket
@@ -82,6 +83,24 @@ def _reference(tmp_path: Path, case: str, seed: int, *extra: str) -> tuple[dict,
     return json.loads((out / "result.json").read_text()), out
 
 
+async def _wait_for_mission_time(endpoint: str, run: str, t: float) -> None:
+    """Follow the run as an observer until a leg starts at or after mission time ``t``."""
+    from transport.bus import Bus
+    from transport.messages import Leg
+    from transport.observe import MissionObserver
+
+    async with await Bus.open(BusConfig.client([endpoint])) as bus:
+        observer = MissionObserver(bus, run, streams=("sim/leg",))
+
+        async def follow() -> None:
+            async for item in observer:
+                if isinstance(item.message, Leg) and item.message.t_start >= t:
+                    return
+
+        await asyncio.wait_for(follow(), 60)
+        observer.close()
+
+
 def test_hub_sigkill_and_restart_mid_mission_gives_the_undisturbed_result(tmp_path: Path):
     """Before: ``reason aborted``, ``t_end_s`` = t_max, the simulator in ``lost_robots``,
     agents hung. After: the mission rides out the outage and its result, leg trace and message
@@ -95,7 +114,9 @@ def test_hub_sigkill_and_restart_mid_mission_gives_the_undisturbed_result(tmp_pa
     sim = _swarm("sim", *common, "--json", "--out", str(out))
     agents = _swarm("agents", *common, "--robots", "0-4")
     try:
-        time.sleep(3.0)  # well inside the ~6 s mission across processes
+        # Kill the hub once the mission is well under way (a robot's leg starts after 100 s of
+        # mission time, of ~235), wherever the machine's load puts that in wall time.
+        asyncio.run(_wait_for_mission_time(endpoint, "case1-1-chaos0hub0", 100.0))
         hub.send_signal(signal.SIGKILL)
         hub.wait()
         time.sleep(1.0)

@@ -87,7 +87,7 @@ def test_scheduled_crash_loses_the_robot_and_the_mission_goes_on():
     # Robot 1 travelled 8 s at 0.1 m/s: its distance ends at the crash, not when the referee
     # last woke up (it used to stop at 4 s, the referee's own clock when the notice came).
     assert r.distance_per_robot_m[1] == pytest.approx(0.8, abs=1e-9)
-    assert r.decisions[1] == 0 or r.decisions[1] <= 2
+    assert r.decisions[1] is None  # lost: its report never came, so no count
     assert all(d >= 2 for i, d in enumerate(r.decisions) if i != 1)
 
 
