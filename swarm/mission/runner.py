@@ -89,6 +89,7 @@ async def run_mission(
     timeout_s: float = 3600.0,
     join_timeout_s: float = 120.0,
     on_start: StartFn | None = None,
+    parallel: bool = True,
 ) -> MissionOutcome:
     """Run one mission and return its outcome.
 
@@ -101,6 +102,9 @@ async def run_mission(
         timeout_s: wall-time limit for the whole mission.
         join_timeout_s: how long every robot may take to join before the start fails.
         on_start: called with the run id and the bus's endpoints once the bus is open.
+        parallel: with a radio latency, let the clock run robots that cannot owe each other a
+            frame at once (False: the same schedule one at a time - the reference; the result
+            is the same either way).
 
     Raises:
         PartLost: a robot never joined (naming it), a worker died before its robots joined, or
@@ -148,6 +152,7 @@ async def run_mission(
                 grace_s=where.grace_s,
                 on_death=robot_died,
                 lookahead=spec.faults.lookahead(),
+                parallel=parallel,
                 owners=_owners(where, n, host.identity),
             )
         )

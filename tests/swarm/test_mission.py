@@ -277,3 +277,14 @@ def test_host_groups_follow_the_placement():
     assert InProcess().groups([0, 1, 2, 4, 5], 6) == [[0, 1, 2, 4, 5]]
     assert SpawnedWorkers(3).groups([0, 1, 2, 4, 5], 6) == [[0, 1], [2], [4, 5]]
     assert SpawnedWorkers(2).groups([], 6) == []
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("faults", [["latency=0.5"], ["latency=1.5", "loss=0.2", "range=1.5"]])
+def test_parallel_virtual_time_gives_the_sequential_result(faults):
+    # With a radio latency the clock runs robots that cannot owe each other a frame at once;
+    # in one process and across two the result is the one-at-a-time schedule's.
+    spec = make_spec("case2", seed=2, faults=faults)
+    ref = assemble_result(run_mission_sync(spec, 0, parallel=False)).comparable()
+    assert _result(make_spec("case2", seed=2, faults=faults)).comparable() == ref
+    assert _result(make_spec("case2", seed=2, faults=faults), 2).comparable() == ref

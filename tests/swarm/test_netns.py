@@ -116,9 +116,6 @@ def test_mission_across_namespaces_matches_one_process(hosts):
                 p.wait(timeout=10)
     remote = json.loads(out)
     local = assemble_result(run_mission_sync(make_spec("case2", seed=2))).comparable()
-    for key in ("processes",):
-        remote.pop(key)
-        local.pop(key)
     remote = {k: v for k, v in remote.items() if k in local}
     local = json.loads(json.dumps(local))  # tuples -> lists, as in the JSON
     assert remote == local

@@ -82,10 +82,11 @@ def test_result_records_its_provenance_and_the_folder_its_scenario(tmp_path: Pat
     assert {k: same[k] for k in keep} == {k: stored[k] for k in keep}
 
 
-def test_provenance_is_a_result_field_the_csv_appends_last():
-    assert list(MissionResult.model_fields) == list(RESULT_COLUMNS)
-    assert RESULT_COLUMNS[-1] == "provenance"
-    assert "provenance" in VARYING_FIELDS
+def test_provenance_is_a_result_field_the_csv_appends():
+    # The CSV's result columns are the result's fields in order, but for ``status``, which
+    # the row's own status column carries (ok / aborted / failed).
+    assert [f for f in MissionResult.model_fields if f != "status"] == list(RESULT_COLUMNS)
+    assert "provenance" in RESULT_COLUMNS and "provenance" in VARYING_FIELDS
 
 
 def test_a_non_empty_out_is_refused_and_force_replaces_our_files(tmp_path: Path):

@@ -31,11 +31,14 @@ def priority_of(pid: int) -> int:
     return pid % 3  # mixes priority into the tie rule
 
 
-def reference(pids, seed: int, n: int):
-    """Single-threaded model: releases by (t, priority, pid); each sees all earlier sends.
+def reference(pids, seed: int, n: int, latency: float = 0.0):
+    """Single-threaded model: releases by (t, priority, pid); each sees all earlier sends - or,
+    with a stream latency ``L > 0``, every send at a time ``<= t - L`` it has not seen yet.
 
     Returns (releases [(t, pid)], takes {pid: [(t, [(sender, seq), ...]), ...]}).
     """
+    if latency > 0:
+        return _reference_delayed(pids, seed, n, latency)
     heap = []
     times = {p: wake_times(seed, p, n) for p in pids}
     for p in pids:
@@ -57,11 +60,37 @@ def reference(pids, seed: int, n: int):
     return releases, takes
 
 
+def _reference_delayed(pids, seed: int, n: int, latency: float):
+    heap = []
+    times = {p: wake_times(seed, p, n) for p in pids}
+    for p in pids:
+        heapq.heappush(heap, (times[p][0], priority_of(p), p, 0))
+    log: list[tuple[float, int, int]] = []  # (send time, sender, seq)
+    sent = dict.fromkeys(pids, 0)
+    taken: dict[int, set] = {p: set() for p in pids}
+    releases, takes = [], {p: [] for p in pids}
+    while heap:
+        t, _, p, i = heapq.heappop(heap)
+        releases.append((t, p))
+        new = sorted(
+            (q, k) for ts, q, k in log if q != p and ts <= t - latency and (q, k) not in taken[p]
+        )
+        taken[p].update(new)
+        takes[p].append((t, new))
+        log.append((t, p, sent[p]))
+        sent[p] += 1
+        if i + 1 < n:
+            heapq.heappush(heap, (times[p][i + 1], priority_of(p), p, i + 1))
+    return releases, takes
+
+
 async def sleeper(
     host, pid: int, seed: int, n: int, takes: dict, stall_at: int | None = None, on_stall=None
 ) -> None:
     """Wake at the seeded times, record what take() gives, broadcast one message per wake."""
-    async with host.participant(pid, priority_of(pid), streams=("radio",)) as p:
+    async with host.participant(
+        pid, priority_of(pid), streams=("radio",), publishes=("radio",)
+    ) as p:
         rec = takes.setdefault(pid, [])
         for i, t in enumerate(wake_times(seed, pid, n)):
             await p.sleep_until(t)

@@ -22,8 +22,10 @@ from transport.vclock import Schedule, VirtualCoordinator
 SEED, N_WAKES = 7, 25
 
 
-async def _run_local(bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1):
-    coord = VirtualCoordinator(bus, run_id, set(pids), record=True)
+async def _run_local(bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1, lookahead=None, par=True):
+    coord = VirtualCoordinator(
+        bus, run_id, set(pids), record=True, lookahead=lookahead, parallel=par
+    )
     hs = [ClockHost(bus, run_id) for _ in range(hosts)]
     takes: dict = {}
     tasks = [
@@ -318,6 +320,53 @@ async def test_virtual_trace_across_three_processes(hub, run_id, placement):
     assert log1 == coord.log and takes1 == takes
     assert [pr.exitcode for pr in procs] == [0, 0, 0]
     assert stats["reason"] == "finished"
+    await coord.close()
+
+
+@pytest.mark.parametrize(("n", "latency", "hosts"), [(4, 0.5, 1), (10, 1.0, 2), (10, 2.5, 3)])
+async def test_lookahead_gives_the_reference_takes_in_parallel(bus, run_id, n, latency, hosts):
+    # With a radio latency L, a take at t holds every frame sent at <= t - L: the parallel
+    # schedule (all safe participants at once, several hosts) gives exactly the reference's
+    # takes, with ties (step lengths 0.5-2 s) and L both below and above a step.
+    pids = list(range(n))
+    la = {"radio": latency}
+    _, log, takes = await _run_local(bus, run_id, pids, hosts=hosts, lookahead=la)
+    _, seq_log, seq_takes = await _run_local(bus, run_id + "s", pids, lookahead=la, par=False)
+    ref_releases, ref_takes = reference(pids, SEED, N_WAKES, latency=latency)
+    assert takes == ref_takes and seq_takes == ref_takes
+    assert seq_log == ref_releases  # one at a time: the heap's order
+    assert sorted(log) == sorted(ref_releases)  # in parallel: the same releases
+
+
+def test_schedule_releases_every_safe_participant_at_once():
+    s = Schedule({0, 1, 2}, lookahead={"radio": 1.0})
+    for p, wake in ((0, 1.0), (1, 1.5), (2, 2.5)):
+        s.on_alive(p, True)
+        s.on_report("h", p, 0, wake, (), {}, False, 0, False, ["radio"], ["radio"], None)
+    first, second = s.next(), s.next()
+    assert (first.pid, first.t) == (0, 1.0) and (second.pid, second.t) == (1, 1.5)
+    assert s.next() is None  # 2 at 2.5: a frame 0 sends at 1.0 arrives at 2.0 <= 2.5
+    s.on_report("h", 0, 1, 9.0, (), {"radio": 1}, False, 0, False, ["radio"], ["radio"], None)
+    assert s.next() is None  # 1 (running at 1.5) may still send one due at 2.5
+    s.on_report("h", 1, 1, 9.0, (), {"radio": 1}, False, 0, False, ["radio"], ["radio"], None)
+    rel = s.next()
+    assert (rel.pid, rel.cut) == (2, {"radio": {0: 1, 1: 1}})  # both sent <= 2.5 - 1.0
+
+
+@pytest.mark.timeout(90)
+async def test_lookahead_across_three_processes_gives_the_reference_takes(hub, run_id):
+    pids = list(range(9))
+    groups = [pids[i::3] for i in range(3)]  # round robin: every process owes every other
+    queues, procs = _spawn_workers(hub.locators[0], run_id, groups, N_WAKES)
+    try:
+        coord = VirtualCoordinator(hub, run_id, set(pids), lookahead={"radio": 1.0})
+        stats = await asyncio.wait_for(coord.run(), 60)
+        takes = await _gather(queues)
+    finally:
+        for pr in procs:
+            pr.join(15)
+    assert takes == reference(pids, SEED, N_WAKES, latency=1.0)[1]
+    assert stats["reason"] == "finished" and [pr.exitcode for pr in procs] == [0, 0, 0]
     await coord.close()
 
 
