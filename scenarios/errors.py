@@ -10,8 +10,8 @@ Every message is one line that names where the problem is and what came, e.g.::
 
     case.toml: robots.speed: must be > 0 (got -0.1)
     case.toml: line 3, column 9: invalid TOML: Invalid value
-    unknown scenario 'cas2' (did you mean 'case2'?); built-ins: case1, case2, case3, case4, smoke;
-    or give a path to a .toml file
+    unknown scenario 'cas2' (did you mean 'case2'?); built-ins: case1, case2, case3, case4,
+    large, smoke; or give a path to a .toml file
 """
 
 from __future__ import annotations

@@ -104,6 +104,8 @@ class Robots(_Model):
     Attributes:
         count: number of robots, 1..1000.
         start: common start position ``[x, y]`` in metres, inside the arena.
+        depots: more start positions: robot i starts at ``([start] + depots)[i % (1 + n)]``
+            (empty: every robot at ``start``).
         speed: travel speed V in m/s, > 0.
         sample_rate: sensing rate in Hz along the path, > 0.
         spread_deg: initial feasible direction range of Alg. 1 in degrees, in (0, 360].
@@ -111,9 +113,15 @@ class Robots(_Model):
 
     count: Annotated[int, Field(strict=True, ge=1, le=MAX_ROBOTS)] = 5
     start: Point
+    depots: Annotated[list[Point], Field(max_length=MAX_ROBOTS)] = Field(default_factory=list)
     speed: Positive = 0.1
     sample_rate: Positive = 1.0
     spread_deg: Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0.0, le=360.0)] = 360.0
+
+    def start_of(self, robot: int) -> tuple[float, float]:
+        """Where robot ``robot`` starts (its depot)."""
+        points = [self.start, *self.depots]
+        return tuple(points[robot % len(points)])
 
 
 class Mission(_Model):
@@ -241,6 +249,13 @@ class Scenario(_Model):
                 list(self.robots.start),
                 sub="robots.start",
             )
+        for i, depot in enumerate(self.robots.depots):
+            if not self.arena.contains(depot):
+                raise _custom(
+                    f"must lie inside the arena {[list(b) for b in self.arena.bounds]}",
+                    list(depot),
+                    sub=f"robots.depots[{i}]",
+                )
         # Bound what a mission asks for before anything is allocated: one leg's samples travel
         # in one field query, and every robot may end up holding every observation.
         longest = max(self.mission.first_horizon, self.mission.horizon)

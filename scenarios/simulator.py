@@ -214,14 +214,18 @@ class Simulator:
         drive at speed V, so none can reach the source before the straight-line bound from
         where its last leg ends (its first hit, if that leg has one). The clock may run robots
         in parallel up to here (lookahead)."""
-        start = np.asarray(self.scenario.robots.start, dtype=float)
-        gap0 = max(0.0, float(np.linalg.norm(start - self.source)) - self.eps) / self.speed
+        robots = self.scenario.robots
         bound = min(self.t_hit, self.t_max, pending[0] if pending else math.inf)
-        for robot in range(self.scenario.robots.count):
+        for robot in range(robots.count):
             track = self.tracks.get(robot)
             if self.stop_time(robot) < math.inf or robot in self.p.lost:
                 continue  # a dead robot sends nothing more
-            bound = min(bound, track.earliest_hit if track is not None and track.legs else gap0)
+            if track is not None and track.legs:
+                bound = min(bound, track.earliest_hit)
+            else:
+                start = np.asarray(robots.start_of(robot), dtype=float)
+                gap = max(0.0, float(np.linalg.norm(start - self.source)) - self.eps)
+                bound = min(bound, gap / self.speed)
         return bound
 
     async def run(self) -> MissionEnd:

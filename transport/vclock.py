@@ -113,6 +113,8 @@ class Schedule:
         self.started = False
         self.totals: dict[str, int] = {}
         self.events = 0
+        self.max_running = 0  # most participants released at once (with lookahead)
+        self.sum_running = 0
         self.lookahead = {k: float(v) for k, v in (lookahead or {}).items() if v > 0}
         self.death_lag = self.lookahead.get(death_stream, 0.0)
         self.parallel = parallel and bool(self.lookahead)
@@ -340,6 +342,9 @@ class Schedule:
         for stream, per in cut.items():
             s.delivered.setdefault(stream, {}).update(per)
         self.events += 1
+        running = sum(1 for x in self.p.values() if x.running is not None)
+        self.max_running = max(self.max_running, running)
+        self.sum_running += running
         if self.log is not None:
             self.log.append((t, pid))
         dead = tuple(
@@ -608,6 +613,8 @@ class VirtualCoordinator:
             "run_wall_s": run_s,
             "events_per_s": sch.events / run_s if run_s > 0 else math.nan,
             "dead": sorted(p for p, s in sch.p.items() if s.dead),
+            "max_concurrent": sch.max_running,
+            "mean_concurrent": sch.sum_running / sch.events if sch.events else 0.0,
             "finished": sorted(p for p, s in sch.p.items() if s.done),
         }
         self.ended.set_result(stats)

@@ -24,7 +24,14 @@ def add_parsers(sub: Any) -> None:
     pol.add_argument("--json", action="store_true")
 
     bench = sub.add_parser("bench", help="performance figures as JSON")
-    bench.add_argument("what", choices=["decision", "transport", "mission", "all"])
+    bench.add_argument("what", choices=["decision", "transport", "mission", "scale", "all"])
+    bench.add_argument(
+        "--robots",
+        type=POSITIVE_INT,
+        nargs="+",
+        default=[100, 1000],
+        help="scale: swarm sizes (case4 up to 200 robots, 'large' above; default 100 1000)",
+    )
     bench.add_argument("--json", action="store_true", help="(always JSON; accepted for clarity)")
     bench.add_argument("--repeats", type=POSITIVE_INT, default=30)
 
@@ -144,6 +151,11 @@ def cmd_policies(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "scale":
+        from swarm.bench_scale import bench_scale
+
+        print(json.dumps(bench_scale(args.robots)))
+        return 0
     from swarm.bench import run_bench
 
     print(json.dumps(run_bench(args.what, repeats=args.repeats)))

@@ -225,7 +225,7 @@ def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:
         run=spec.run,
         robot=robot,
         n_robots=s.robots.count,
-        start=tuple(s.robots.start),
+        start=s.robots.start_of(robot),
         arena=s.arena,
         motion=MotionSpec(
             speed_mps=s.robots.speed,

@@ -64,7 +64,7 @@ TABLE = {
 
 
 def test_builtin_names() -> None:
-    assert builtin_names() == ["case1", "case2", "case3", "case4", "smoke"]
+    assert builtin_names() == ["case1", "case2", "case3", "case4", "large", "smoke"]
 
 
 @pytest.mark.parametrize("name", sorted(TABLE))
@@ -84,7 +84,7 @@ def test_case_matches_design_table(name: str) -> None:
     assert s.policy.alpha == alpha
 
 
-@pytest.mark.parametrize("name", builtin_names())
+@pytest.mark.parametrize("name", [n for n in builtin_names() if n != "large"])
 def test_common_settings(name: str) -> None:
     s = load_scenario(name)
     assert s.robots.speed == 0.1 and s.robots.sample_rate == 1.0
@@ -95,6 +95,15 @@ def test_common_settings(name: str) -> None:
     assert s.policy.name == "bayes-swarm" and s.policy.params["n_max"] == 400
     assert s.faults == {} and s.seed == 0
     assert s.robots.count == (3 if name == "smoke" else 5)
+
+
+def test_large_is_sized_for_a_thousand_robots() -> None:
+    s = load_scenario("large")
+    assert s.robots.count == 1000 and len(s.robots.depots) == 4
+    starts = {s.robots.start_of(i) for i in range(s.robots.count)}
+    assert starts == {s.robots.start, *map(tuple, s.robots.depots)}
+    assert s.faults == {"range": 15.0, "latency": 0.1}  # a limited radio, and lookahead
+    assert len(s.field.peaks) == 5  # a source and four decoys
 
 
 def test_smoke_is_small_and_fast() -> None:

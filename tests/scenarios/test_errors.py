@@ -203,12 +203,12 @@ def test_unknown_name_lists_builtins() -> None:
         ScenarioNotFound,
         match=re.escape(
             "unknown scenario 'cas2' (did you mean 'case2'?); "
-            "built-ins: case1, case2, case3, case4, smoke; or give a path to a .toml file"
+            "built-ins: case1, case2, case3, case4, large, smoke; or give a path to a .toml file"
         ),
     ) as info:
         load_scenario("cas2")
     assert isinstance(info.value, ScenarioError)
-    assert info.value.builtins == ["case1", "case2", "case3", "case4", "smoke"]
+    assert info.value.builtins == ["case1", "case2", "case3", "case4", "large", "smoke"]
 
 
 def test_unknown_name_without_suggestion() -> None:
