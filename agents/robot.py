@@ -24,6 +24,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,6 +60,8 @@ __all__ = ["RADIO", "ROBOT_PUBLISHES", "ROBOT_STREAMS", "Robot", "RobotStats"]
 
 log = logging.getLogger(__name__)
 
+PLAN_CACHE = 8192
+"""Decoded radio Plans a process keeps for its other robots (the most recent ones)."""
 FIELD_TRIES = 240
 FIELD_RETRY_S = 0.5
 """On the virtual clock a field query the simulator did not answer is sent again, every half
@@ -372,6 +375,19 @@ class Robot:
         log.warning("robot %d: no field reading for %d points", cfg.robot, len(pts))
         return np.empty((0, 2)), np.empty(0)
 
+    def _decoded(self, env) -> Plan | DecodeError:
+        """The Plan in a radio frame, decoded once per process: every robot of the process
+        receives the same frame, and decoding is pure (a message is immutable)."""
+        cache = self.bus.local.setdefault(("plan-cache", self.cfg.run), OrderedDict())
+        key = (env.sender, env.seq)
+        plan = cache.get(key)
+        if plan is None:
+            plan = self.codec.decode(env.payload, Plan)
+            cache[key] = plan
+            if len(cache) > PLAN_CACHE:
+                cache.popitem(last=False)
+        return plan
+
     def _drain(self) -> None:
         """Take radio messages released by the clock, apply faults, merge what is delivered."""
         cfg = self.cfg
@@ -380,7 +396,7 @@ class Robot:
             s.received += 1
             if env.sender == cfg.robot:
                 continue
-            plan = self.codec.decode(env.payload, Plan)
+            plan = self._decoded(env)
             if isinstance(plan, DecodeError) or plan.sender != env.sender:
                 s.malformed += 1
                 continue
