@@ -102,7 +102,7 @@ def test_large_is_sized_for_a_thousand_robots() -> None:
     assert s.robots.count == 1000 and len(s.robots.depots) == 4
     starts = {s.robots.start_of(i) for i in range(s.robots.count)}
     assert starts == {s.robots.start, *map(tuple, s.robots.depots)}
-    assert s.faults == {"range": 15.0, "latency": 0.1}  # a limited radio, and lookahead
+    assert s.faults == {"range_m": 15.0, "latency_s": 0.1}  # a limited radio, and lookahead
     assert len(s.field.peaks) == 5  # a source and four decoys
 
 

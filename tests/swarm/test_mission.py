@@ -288,3 +288,10 @@ def test_parallel_virtual_time_gives_the_sequential_result(faults):
     ref = assemble_result(run_mission_sync(spec, 0, parallel=False)).comparable()
     assert _result(make_spec("case2", seed=2, faults=faults)).comparable() == ref
     assert _result(make_spec("case2", seed=2, faults=faults), 2).comparable() == ref
+
+
+def test_the_large_scenario_builds_with_lookahead_for_its_radio():
+    from swarm.mission import build_mission_spec
+
+    spec = build_mission_spec("large", robots=20)
+    assert spec.faults.lookahead() == {"radio": 0.1} and spec.faults.range_m == 15.0
