@@ -44,6 +44,7 @@ PURE = [
     "transport.keys",
     "transport.messages",
     "transport.rng",
+    "transport.schedule",
 ]
 """Modules (and packages: every module under them) that must stay free of I/O."""
 IMPURE = {"asyncio", "zenoh", "multiprocessing", "threading"}
