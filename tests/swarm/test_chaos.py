@@ -286,3 +286,29 @@ def test_a_late_joiner_is_refused_with_a_clear_error():
         _stop(hub, sim, agents)
     assert status == 1, err
     assert "joined too late" in err and err.strip().splitlines()[-1].startswith("error: ")
+
+
+def test_hub_restart_on_the_wall_clock_is_an_outage_not_a_loss():
+    """Before: every robot was listed lost, decisions and messages 0, messages.csv empty, a
+    hole in legs.csv. After: the mission goes on, the outage is in the result, nobody is lost."""
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    hub = _hub(endpoint)
+    run = "chaos-wall-hub"
+    common = ["case1", "--connect", endpoint, "--run", run, "--clock", "wall", "--speed", "20"]
+    common += ["--t-max", "120"]
+    sim = _swarm("sim", *common, "--json")
+    agents = _swarm("agents", *common, "--robots", "0-4")
+    try:
+        asyncio.run(_wait_for_mission_time(endpoint, run, 40.0))
+        hub.send_signal(signal.SIGKILL)
+        hub.wait()
+        time.sleep(1.0)
+        hub = _hub(endpoint)
+        status, out, err, _ = _wait_exit(sim, 90)
+        assert status == 0, err
+    finally:
+        _stop(hub, sim, agents)
+    result = json.loads(out)
+    assert result["status"] == "complete" and result["lost_robots"] == []
+    assert result["outages"] and 30.0 < result["outages"][0]["t_s"] < result["t_end_s"]
+    assert min(result["decisions"]) > 5 and result["messages_delivered"] > 50

@@ -500,3 +500,25 @@ def test_access_control_names_every_role_once():
 
 def test_certificates_dir_is_private(certs: Path):
     assert os.stat(certs).st_mode & 0o777 == 0o700
+
+
+async def test_only_the_simulator_side_controls_the_clock(certs: Path):
+    """Forged clock/end, clock/ctl/all, ctl/shutdown or another host's reports ended, froze or
+    hollowed a mission before; with access control only the sim role reaches them."""
+    async with await _hub(certs) as hub:
+        ep = hub.locators
+        sim = await Bus.open(BusConfig.client(ep, tls=role_files(certs, "sim"), identity="sim"))
+        a0 = await Bus.open(BusConfig.client(ep, tls=role_files(certs, "agents-0")))
+        a1 = await Bus.open(BusConfig.client(ep, tls=role_files(certs, "agents-1")))
+        try:
+            for key in (keys.clock(RUN, "end"), keys.control(RUN, "shutdown")):
+                forged = await _deliveries(a1, key, {"agents-0": a0}, key)
+                assert forged["agents-0"] == [], key
+                legit = await _deliveries(sim, key, {"agents-0": a0}, key)
+                assert len(legit["agents-0"]) == 2, key
+            rep = keys.clock(RUN, "rep", "agents-0", "x")
+            forged = await _deliveries(a1, rep, {"sim": sim}, keys.clock(RUN, "rep", "**"))
+            assert forged["sim"] == []  # agents-1 cannot report as agents-0
+        finally:
+            for b in (sim, a0, a1):
+                await b.close()
