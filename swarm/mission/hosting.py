@@ -26,6 +26,8 @@ __all__ = ["build_robots", "host_robots", "robot_policy", "worker_main"]
 
 log = logging.getLogger(__name__)
 
+JOIN_TIMEOUT_S = 120.0
+"""How long a robot host waits for the simulator's side to appear."""
 SHUTDOWN_WAIT_S = 600.0
 """How long a robot host stays up after its robots finish, waiting for the runner's shutdown."""
 PARENT_POLL_S = 0.5
@@ -71,6 +73,7 @@ async def host_robots(
     *,
     identity: str | None = None,
     grace_s: float = DEFAULT_GRACE_S,
+    join_timeout_s: float = JOIN_TIMEOUT_S,
 ) -> None:
     """Host robots ``ids`` on ``bus`` until the runner's shutdown (workers, ``swarm agents``).
 
@@ -82,8 +85,9 @@ async def host_robots(
     the coordinator) is gone past the grace period: then it stops at once.
 
     Raises:
-        PartLost: the coordinator or the simulator's side went away before the mission's
-            normal end (the caller exits non-zero).
+        PartLost: the simulator's side never appeared within ``join_timeout_s``, or it (the
+            coordinator, the runner) went away before the mission's normal end (the caller
+            exits non-zero).
         ClockError: the clock refused this host (it joined after the start, or its clock is
             too far from the coordinator's).
     """
@@ -96,6 +100,7 @@ async def host_robots(
     loop = asyncio.get_running_loop()
     shutdown = loop.create_future()
     runner_gone = loop.create_future()
+    never = runner_gone  # the simulator never appeared: the same way out
     bus.subscribe_callback(
         keys.control(spec.run, "shutdown"),
         lambda _k, _d: shutdown.done() or shutdown.set_result(None),
@@ -109,6 +114,10 @@ async def host_robots(
     robots = build_robots(bus, host, spec, ids)
     tasks = [asyncio.ensure_future(r.run()) for r in robots]
     refused: BaseException | None = None
+    loop.call_later(
+        join_timeout_s,
+        lambda: watch.alive or host.ended.done() or runner_gone.done() or never.set_result(None),
+    )
     try:
         pending = {*tasks, runner_gone}
         while pending - {runner_gone} and not runner_gone.done():
@@ -140,8 +149,8 @@ async def host_robots(
         raise refused
     if lost:
         raise PartLost(
-            f"run {spec.run}: the simulator's side (coordinator, runner) went away before the "
-            f"mission ended; robots {ids[0]}..{ids[-1]} stopped"
+            f"run {spec.run}: the simulator's side (coordinator, runner) never appeared or went "
+            f"away before the mission ended; robots {ids[0]}..{ids[-1]} stopped"
         )
 
 

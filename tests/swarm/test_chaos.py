@@ -149,7 +149,8 @@ def test_a_killed_simulator_makes_the_agents_exit_non_zero(clock: str):
     sim = _swarm("sim", *common)
     agents = _swarm("agents", *common, "--robots", "0-4")
     try:
-        time.sleep(4.0)
+        # Once the mission runs (a leg after 20 s of mission time), whatever the load.
+        asyncio.run(_wait_for_mission_time(endpoint, f"chaos-sim-{clock}", 20.0))
         assert sim.poll() is None and agents.poll() is None
         sim.send_signal(signal.SIGKILL)
         status, _out, err, waited = _wait_exit(agents, 40)
