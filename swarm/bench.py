@@ -1,7 +1,8 @@
 """``swarm bench``: the performance figures of the design's budget, as one JSON object.
 
 - ``decision``: one full Bayes-Swarm decision at n = 400 with 4 peers, one BLAS thread, next to a
-  scikit-learn decision measured in the same run (``agents.brain.bench``).
+  scikit-learn decision measured in the same run (``agents.brain.bench``); refit and plain
+  decisions apart; and at 99 peers with all pseudo-inputs and with the default budget.
 - ``transport``: radio throughput and latency across processes, query round trip, virtual-clock
   events per second, bytes per observation (``transport.bench``, ``transport.codec``).
 - ``mission``: wall time of seeded missions on the virtual clock in one process (start-up
@@ -21,10 +22,22 @@ __all__ = ["bench_decision", "bench_mission", "bench_transport", "run_bench"]
 
 def bench_decision(repeats: int = 30) -> dict[str, Any]:
     from agents.blas import pin_one_blas_thread
+    from agents.brain.bayes_swarm import PSEUDO_AUTO
     from agents.brain.bench import bench_decision as _bench
 
     pin_one_blas_thread()
-    return _bench(n=400, peers=4, repeats=repeats)
+    out = _bench(n=400, peers=4, repeats=repeats)
+    # 100 robots: ~990 pseudo-inputs; the default ("auto") caps them at PSEUDO_AUTO[1]
+    big = max(4, repeats // 3)
+    every = _bench(n=400, peers=99, repeats=big, baseline_repeats=0, pseudo_max=None)
+    capped = _bench(n=400, peers=99, repeats=big, baseline_repeats=0, pseudo_max="auto")
+    out["peers99_all_pseudo_ms_p50"] = every["p50_ms"]
+    out["peers99_all_pseudo_cpu_ms_p50"] = every["cpu_p50_ms"]
+    out["peers99_budget_ms_p50"] = capped["p50_ms"]
+    out["peers99_budget_cpu_ms_p50"] = capped["cpu_p50_ms"]
+    out["peers99_pseudo_inputs"] = [every["pseudo_inputs_p50"], capped["pseudo_inputs_p50"]]
+    out["pseudo_auto"] = list(PSEUDO_AUTO)
+    return out
 
 
 def bench_transport(repeats: int = 1) -> dict[str, Any]:

@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from agents.brain.gp import GaussianProcess, VarianceModel
 from transport.geometry import Arena
@@ -51,8 +50,9 @@ def expected_source(
     """Eq. (11): x̄* = argmax of the GP mean over the arena.
 
     A ``grid_size``² grid (cell centres) plus the training points seed the search; the best
-    ``n_starts`` distinct seeds (and ``x0``, e.g. the previous x̄*) are refined by L-BFGS-B with
-    the analytic mean gradient inside the arena bounds.
+    ``n_starts`` distinct seeds (and ``x0``, e.g. the previous x̄*) are refined together by a
+    projected Newton ascent with the analytic gradient and Hessian of the mean inside the arena
+    bounds (:func:`_newton_ascent`), to steps below ``tol_m``·1e-3.
 
     Returns:
         (x̄*, μ(x̄*)).
@@ -75,27 +75,74 @@ def expected_source(
     if x0 is not None:
         starts.append(arena.clip(np.asarray(x0, dtype=np.float64)))
     best_x, best_v = cand[order[0]].copy(), float(vals[order[0]])
-    scale = float(np.max(hi - lo))
-
-    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
-        m, g = gp.predict_mean_grad(z * scale)
-        return -m, -g * scale
-
-    bounds = list(zip(lo / scale, hi / scale, strict=True))
-    for s in starts:
-        res = minimize(
-            neg,
-            s / scale,
-            jac=True,
-            method="L-BFGS-B",
-            bounds=bounds,
-            options={"ftol": 1e-14, "gtol": tol_m * 1e-3, "maxiter": 100},
-        )
-        x = arena.clip(res.x * scale)
-        v = gp.predict_mean_grad(x)[0]
-        if v > best_v:
-            best_x, best_v = x, v
+    Z, mu = _newton_ascent(gp, np.array(starts), lo, hi, radius=sep, tol_m=1e-3 * tol_m)
+    k = int(np.argmax(mu))  # first of equals: the order of the starts breaks ties
+    if mu[k] > best_v:
+        best_x, best_v = Z[k].copy(), float(mu[k])
     return best_x, best_v
+
+
+def _newton_ascent(
+    gp: GaussianProcess,
+    Z: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    *,
+    radius: float,
+    tol_m: float,
+    max_iter: int = 100,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Local maxima of the GP mean from each row of Z (2-D), all starts advanced together.
+
+    Each iteration, per start: the coordinates pinned at a bound with the gradient pointing out
+    are held; on the free ones, the Newton step -H⁻¹∇μ if H is negative definite there, else
+    the gradient direction; the step is capped at a trust radius and projected onto the box.
+    An ascent is accepted (the radius doubles, to at most the box's size), anything else is
+    rejected (the radius shrinks to a quarter of the step). A start is done when an accepted
+    step or the radius is below ``tol_m``, or its projected gradient is zero.
+
+    Returns:
+        (the end points, shape (s, d), and the mean there, shape (s,)).
+    """
+    Z = np.clip(np.asarray(Z, dtype=np.float64), lo, hi)
+    mu, g, H = gp.predict_mean_derivatives(Z)
+    r = np.full(Z.shape[0], float(radius))
+    r_max = float(np.max(hi - lo))
+    active = np.ones(Z.shape[0], dtype=bool)
+    for _ in range(max_iter):
+        a = np.flatnonzero(active)
+        if a.size == 0:
+            break
+        za, ga, ra = Z[a], g[a], r[a]
+        free = ~(((za <= lo) & (ga < 0.0)) | ((za >= hi) & (ga > 0.0)))
+        gf = np.where(free, ga, 0.0)
+        # the Hessian on the free coordinates, -1 on the diagonal of the held ones (2-D)
+        h00 = np.where(free[:, 0], H[a, 0, 0], -1.0)
+        h11 = np.where(free[:, 1], H[a, 1, 1], -1.0)
+        h01 = np.where(free[:, 0] & free[:, 1], H[a, 0, 1], 0.0)
+        det = h00 * h11 - h01 * h01
+        newton = (h00 < 0.0) & (det > 0.0)  # negative definite
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p = -np.stack([h11 * gf[:, 0] - h01 * gf[:, 1], h00 * gf[:, 1] - h01 * gf[:, 0]], 1)
+            p /= det[:, None]
+            gn = np.hypot(gf[:, 0], gf[:, 1])
+            p = np.where(newton[:, None], p, gf * (ra / gn)[:, None])
+        p[gn == 0.0] = 0.0
+        pn = np.hypot(p[:, 0], p[:, 1])
+        cap = pn > ra
+        p[cap] *= (ra[cap] / pn[cap])[:, None]
+        zn = np.clip(za + p, lo, hi)
+        dz = zn - za
+        step = np.hypot(dz[:, 0], dz[:, 1])
+        mu_n, g_n, H_n = gp.predict_mean_derivatives(zn)
+        ok = (mu_n >= mu[a]) & (step > 0.0)
+        acc = a[ok]
+        Z[acc], mu[acc], g[acc], H[acc] = zn[ok], mu_n[ok], g_n[ok], H_n[ok]
+        r[acc] = np.minimum(2.0 * ra[ok], r_max)
+        r[a[~ok]] = 0.25 * step[~ok]
+        done = (ok & (step <= tol_m)) | (~ok & (r[a] <= tol_m)) | (gn == 0.0)
+        active[a[done]] = False
+    return Z, mu
 
 
 def ray_lengths(position: np.ndarray, directions: np.ndarray, arena: Arena) -> np.ndarray:
@@ -132,8 +179,8 @@ def _ray_gain(vm: VarianceModel, position, dirs, lengths, n_radii) -> tuple[np.n
     """
     k = np.arange(1, n_radii + 1) / n_radii
     pts = position + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
-    s0 = vm.std_normalized(position[None, :])[0]
-    s = vm.std_normalized(pts.reshape(-1, 2)).reshape(len(dirs), n_radii)
+    v0, v = vm.variance_on_rays(position, dirs, lengths, n_radii)
+    s0, s = math.sqrt(v0), np.sqrt(v)
     # cumulative trapezoid with equal steps; mean over the path = integral / length
     seg = 0.5 * (s + np.concatenate([np.full((len(dirs), 1), s0), s[:, :-1]], axis=1))
     g = np.cumsum(seg, axis=1) / np.arange(1, n_radii + 1)

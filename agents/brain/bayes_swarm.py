@@ -8,14 +8,18 @@ import time
 import numpy as np
 
 from agents.brain.acquisition import expected_source, maximize_acquisition, pseudo_inputs
-from agents.brain.downsample import downsample
+from agents.brain.downsample import IncrementalThinner, downsample
 from agents.brain.first_decision import first_waypoint
 from agents.brain.gp import GaussianProcess
 from agents.brain.policy import Decision, DecisionState, MotionSpec
 from transport.geometry import Arena
 from transport.rng import keyed_uniform
 
-__all__ = ["BayesSwarmPolicy", "arena_gp"]
+__all__ = ["PSEUDO_AUTO", "BayesSwarmPolicy", "arena_gp"]
+
+PSEUDO_AUTO = (50, 200)
+"""``pseudo_max="auto"``: all peers' pseudo-inputs below this many robots, at most this many
+above (measured in ``docs/performance.md``)."""
 
 
 def arena_gp(
@@ -25,12 +29,15 @@ def arena_gp(
     min_points_for_mle: int = 30,
     refit_every: int = 1,
     prior_length_scale_m: float | None = None,
+    mle_max_points: int | None = None,
+    warm_max_iter: int | None = None,
 ) -> GaussianProcess:
     """The knowledge model's GP with priors and bounds set from the arena and the sampling.
 
     Prior length-scale a quarter of the arena's shorter side (used until ``min_points_for_mle``
     points exist); length-scale bounds from two sample spacings to twice the arena diagonal;
-    normalised signal variance 1e-2..1e2; noise variance 1e-6..1.
+    normalised signal variance 1e-2..1e2; noise variance 1e-6..1. ``mle_max_points`` and
+    ``warm_max_iter`` bound a refit's cost (``GaussianProcess``); by default the MLE is exact.
     """
     spacing = motion.speed_mps / motion.sample_rate_hz
     size = arena.size
@@ -46,6 +53,8 @@ def arena_gp(
         noise_var_bounds=(1e-6, 1.0),
         min_points_for_mle=min_points_for_mle,
         refit_every=refit_every,
+        mle_max_points=mle_max_points,
+        warm_max_iter=warm_max_iter,
     )
 
 
@@ -63,22 +72,28 @@ class BayesSwarmPolicy:
         n_max: down-sampling budget N_max (Alg. 2).
         refit_every: hyperparameters are re-fitted every this many decisions (Cholesky appends or
             refactorisations with fixed hyperparameters in between).
+        mle_max_points: a refit maximises the likelihood on at most this many of the n_max points
+            (evenly strided), then factorises all of them; warm refits stop after
+            ``WARM_MAX_ITER`` L-BFGS-B iterations. None: the exact MLE on all points.
         n_rays, n_radii: the candidate fan (rays × radii per ray).
         grid_size: the coarse grid of the x̄* search (grid_size² cells).
         min_points_for_mle: below this, prior hyperparameters are used.
         prior_length_scale_m: prior ℓ; default a quarter of the arena's shorter side.
         near_radius_factor: points within this × V·T of the robot are kept when thinning.
         pseudo_max: at most this many peers' pseudo-inputs, thinned like the data (nearby
-            first, then spread); ``None`` (the default) keeps them all, as the paper does. With
-            N robots there are ~10·(N-1) of them, so above ~40 robots they outnumber the n_max
-            observations and dominate a decision's cost; a cap trades exactness of g for speed
-            (not used in the studies).
+            first, then spread); ``None`` keeps them all, as the paper does; ``"auto"`` (the
+            default) keeps them all below ``PSEUDO_AUTO[0]`` robots and at most
+            ``PSEUDO_AUTO[1]`` from there on. With N robots there are ~10·(N-1) of them, so
+            above ~40 robots they outnumber the n_max observations and dominate a decision's
+            cost; the cap trades exactness of g for speed (``docs/performance.md``).
 
     Raises:
         ValueError: a parameter is out of range.
     """
 
     name = "bayes-swarm"
+    WARM_MAX_ITER = 15
+    """L-BFGS-B iterations of a warm refit when ``mle_max_points`` is set."""
 
     def __init__(
         self,
@@ -97,7 +112,8 @@ class BayesSwarmPolicy:
         min_points_for_mle: int = 30,
         prior_length_scale_m: float | None = None,
         near_radius_factor: float = 2.0,
-        pseudo_max: int | None = None,
+        pseudo_max: int | str | None = "auto",
+        mle_max_points: int | None = 150,
     ) -> None:
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"'alpha' must be in [0, 1] (got {alpha!r})")
@@ -108,8 +124,19 @@ class BayesSwarmPolicy:
                 f"need n_rays >= 4, n_radii >= 1, grid_size >= 2 "
                 f"(got {n_rays!r}, {n_radii!r}, {grid_size!r})"
             )
-        if pseudo_max is not None and not (isinstance(pseudo_max, int) and pseudo_max >= 1):
-            raise ValueError(f"'pseudo_max' must be an int >= 1 or None (got {pseudo_max!r})")
+        ok_cap = (
+            isinstance(pseudo_max, int) and not isinstance(pseudo_max, bool) and pseudo_max >= 1
+        )
+        if not (pseudo_max is None or pseudo_max == "auto" or ok_cap):
+            raise ValueError(
+                f"'pseudo_max' must be an int >= 1, 'auto' or None (got {pseudo_max!r})"
+            )
+        if mle_max_points is not None and not (
+            isinstance(mle_max_points, int) and mle_max_points >= 30
+        ):
+            raise ValueError(
+                f"'mle_max_points' must be an int >= 30 or None (got {mle_max_points!r})"
+            )
         if not (motion.speed_mps > 0 and motion.sample_rate_hz > 0):
             raise ValueError(f"speed and sample rate must be > 0 (got {motion!r})")
         self.arena = arena
@@ -122,6 +149,8 @@ class BayesSwarmPolicy:
         self.n_radii = int(n_radii)
         self.grid_size = int(grid_size)
         self.near_radius_factor = float(near_radius_factor)
+        if pseudo_max == "auto":
+            pseudo_max = None if n_robots < PSEUDO_AUTO[0] else PSEUDO_AUTO[1]
         self.pseudo_max = pseudo_max
         self.gp = arena_gp(
             arena,
@@ -129,7 +158,10 @@ class BayesSwarmPolicy:
             min_points_for_mle=min_points_for_mle,
             refit_every=refit_every,
             prior_length_scale_m=prior_length_scale_m,
+            mle_max_points=mle_max_points,
+            warm_max_iter=None if mle_max_points is None else self.WARM_MAX_ITER,
         )
+        self._thinner = IncrementalThinner(self.n_max)
         self.x_star_: np.ndarray | None = None
 
     def knowledge_model(self) -> GaussianProcess | None:
@@ -160,10 +192,11 @@ class BayesSwarmPolicy:
             return Decision(waypoint=wp, expected_source=None, info={"first": 1.0})
         t0 = time.perf_counter()  # diagnostics only: never feeds a decision
         n_raw = X.shape[0]
-        if n_raw > self.n_max:
-            keep = downsample(X, self.n_max, position, self.near_radius_factor * reach)
+        # incremental: the cost follows n_max and the new rows, not the whole log
+        keep = self._thinner.update(X, position, self.near_radius_factor * reach)
+        if keep.size < n_raw:
             X, y = X[keep], y[keep]
-        action = self.gp.update(X, y)
+        action = self.gp.update(X, y, ids=keep)
         t1 = time.perf_counter()
         x_star, mu_star = expected_source(
             self.gp, self.arena, grid_size=self.grid_size, x0=self.x_star_

@@ -72,7 +72,7 @@ def bench_decision(
     seed: int = 0,
     baseline_repeats: int = 10,
     refit_every: int | None = None,
-    pseudo_max: int | None = None,
+    pseudo_max: int | str | None = "auto",
 ) -> dict:
     """Time full steady-state decisions with one BLAS thread.
 
@@ -83,12 +83,17 @@ def bench_decision(
         seed: seed of the random walks.
         baseline_repeats: timed scikit-learn decisions (each ~0.1-0.5 s); 0 skips the baseline.
         refit_every: override the policy's refit interval (1 = fit every decision).
-        pseudo_max: the policy's cap on peers' pseudo-inputs (None: all).
+        pseudo_max: the policy's cap on peers' pseudo-inputs (None: all; "auto": the policy's
+            default for a swarm of ``peers + 1``).
 
     Returns:
-        ``n, peers, repeats, p50_ms, p95_ms, refit_p50_ms, refit_p95_ms, norefit_p50_ms,
-        norefit_p95_ms, refit_every, fit_ms_p50, acq_ms_p50, baseline_p50_ms, baseline_p95_ms,
-        speedup`` (baseline p50 / p50).
+        ``n, peers, repeats, p50_ms, p95_ms`` (wall, all decisions); ``refit_ms_p50``,
+        ``refit_ms_p95`` (decisions that refit the hyperparameters), ``plain_ms_p50``,
+        ``plain_ms_p95`` (the others), ``refit_over_plain`` (ratio of their medians); the same
+        in process CPU time (``cpu_*``: robust to a shared machine, where wall time includes
+        waiting for a core); ``refit_every, fit_ms_p50`` (thinning + GP update),
+        ``acq_ms_p50`` (x̄*, pseudo-inputs, acquisition), ``pseudo_inputs_p50``,
+        ``baseline_p50_ms, baseline_p95_ms, speedup`` (baseline p50 / p50).
     """
     arena = Arena(((-24.0, 24.0), (-24.0, 24.0)))
     motion = MotionSpec(speed_mps=0.1, sample_rate_hz=1.0, spread_deg=360.0)
@@ -103,9 +108,16 @@ def bench_decision(
     X = np.vstack([w[1] for w in walks])
     owner = np.concatenate([np.full(len(w[1]), i) for i, w in enumerate(walks)])
     kw: dict = {} if refit_every is None else {"refit_every": refit_every}
-    if pseudo_max is not None:
-        kw["pseudo_max"] = pseudo_max
-    policy = BayesSwarmPolicy(arena, motion, alpha=0.1, n_max=n, seed=seed, **kw)
+    policy = BayesSwarmPolicy(
+        arena,
+        motion,
+        alpha=0.1,
+        n_max=n,
+        seed=seed,
+        n_robots=n_walkers,
+        pseudo_max=pseudo_max,
+        **kw,
+    )
 
     def step(k: int) -> tuple[DecisionState, list[tuple[np.ndarray, np.ndarray]]]:
         nonlocal X, owner
@@ -133,22 +145,23 @@ def bench_decision(
         )
         return state, segs
 
-    ms, refit, fit_ms, acq_ms, n_pseudo = [], [], [], [], []
+    ms, cpu, refit, fit_ms, acq_ms, n_pseudo = [], [], [], [], [], []
     with threadpool_limits(1):
         for k in range(2 * policy.refit_every + repeats):
             state, _ = step(k)
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             d = policy.decide(state)
             dt = 1e3 * (time.perf_counter() - t0)
+            dc = 1e3 * (time.process_time() - c0)
             if k >= 2 * policy.refit_every:  # warm-up: the policy is mid-mission
                 ms.append(dt)
+                cpu.append(dc)
                 refit.append(bool(d.info["refit"]))
                 fit_ms.append(d.info["fit_ms"])
                 acq_ms.append(d.info["acq_ms"])
                 n_pseudo.append(d.info["n_pseudo"])
         base = _baseline(policy, step, repeats + 2 * policy.refit_every, baseline_repeats)
-    ms_a = np.array(ms)
-    rf = np.array(refit)
+    rf = np.array(refit, dtype=bool)
     p50, p95 = _percentiles(ms)
     out = {
         "n": n,
@@ -161,10 +174,16 @@ def bench_decision(
         "acq_ms_p50": float(np.median(acq_ms)),
         "pseudo_inputs_p50": float(np.median(n_pseudo)),
     }
-    for name, sel in (("refit", rf), ("norefit", ~rf)):
-        if sel.any():
-            a, b = _percentiles(list(ms_a[sel]))
-            out[f"{name}_p50_ms"], out[f"{name}_p95_ms"] = a, b
+    out["cpu_p50_ms"], out["cpu_p95_ms"] = _percentiles(cpu)
+    for prefix, arr in (("", np.array(ms)), ("cpu_", np.array(cpu))):
+        for name, sel in (("refit", rf), ("plain", ~rf)):
+            if sel.any():
+                a, b = _percentiles(list(arr[sel]))
+                out[f"{prefix}{name}_ms_p50"], out[f"{prefix}{name}_ms_p95"] = a, b
+        if rf.any() and (~rf).any():
+            out[f"{prefix}refit_over_plain"] = (
+                out[f"{prefix}refit_ms_p50"] / out[f"{prefix}plain_ms_p50"]
+            )
     if base:
         out["baseline_p50_ms"], out["baseline_p95_ms"] = _percentiles(base)
         out["speedup"] = out["baseline_p50_ms"] / p50

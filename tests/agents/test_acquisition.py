@@ -132,3 +132,47 @@ def test_waypoint_inside_disc_and_arena(gp, s):
     assert np.linalg.norm(res.waypoint - pos) <= reach + 1e-9
     assert ARENA.contains(res.waypoint, tol=0.0).all()
     assert np.isfinite(res.value)
+
+
+def _lbfgsb_polish(gp, starts, lo, hi):
+    """The reference: scipy's L-BFGS-B on -μ with its gradient from each start, best result."""
+    from scipy.optimize import minimize
+
+    best = None
+    for s in starts:
+        res = minimize(
+            lambda z: tuple(-v for v in gp.predict_mean_grad(z)),
+            s,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=list(zip(lo, hi, strict=True)),
+            options={"ftol": 1e-15, "gtol": 1e-10, "maxiter": 500},
+        )
+        if best is None or -res.fun > best[1]:
+            best = (res.x, -res.fun)
+    return best
+
+
+@pytest.mark.parametrize("shift", [(0.0, 0.0), (1.5, 1.5)])  # (1.5, 1.5): maximum off the arena
+def test_newton_ascent_matches_lbfgsb_inside_and_on_the_boundary(shift):
+    from agents.brain.acquisition import _newton_ascent
+
+    rng = np.random.default_rng(3)
+    X = rng.uniform(0.0, 2.4, size=(60, 2))
+    y = _field(X) if shift == (0.0, 0.0) else np.exp(-((X - [3.2, 3.0]) ** 2).sum(1) / 2.0)
+    g = GaussianProcess(0.6, 1.0, 1e-4, length_scale_bounds=(0.2, 7.0)).fit(X, y)
+    lo, hi = ARENA.lower, ARENA.upper
+    starts = rng.uniform(0.0, 2.4, size=(6, 2))
+    Z, mu = _newton_ascent(g, starts, lo, hi, radius=0.1, tol_m=1e-9)
+    ref_x, ref_v = _lbfgsb_polish(g, starts, lo, hi)
+    k = int(np.argmax(mu))
+    assert mu[k] >= ref_v - 1e-12
+    assert np.linalg.norm(Z[k] - ref_x) <= 1e-5
+    assert np.all((lo <= Z) & (hi >= Z))
+    # every start ends at a stationary point of the box-constrained problem
+    for z, m in zip(Z, mu, strict=True):
+        _, grad = g.predict_mean_grad(z)
+        free = ~(((z <= lo) & (grad < 0)) | ((z >= hi) & (grad > 0)))
+        assert np.all(np.abs(grad[free]) <= 1e-6 * max(1.0, abs(m)))
+    if shift != (0.0, 0.0):
+        np.testing.assert_allclose(Z[k], hi, atol=1e-12)  # the corner

@@ -141,7 +141,14 @@ def test_pseudo_input_cap_thins_peers_points_and_is_exact_when_not_reached():
 
 @pytest.mark.parametrize(
     ("kw", "match"),
-    [({"alpha": 1.5}, "alpha"), ({"n_max": 3}, "n_max"), ({"pseudo_max": 0}, "pseudo_max")],
+    [
+        ({"alpha": 1.5}, "alpha"),
+        ({"n_max": 3}, "n_max"),
+        ({"pseudo_max": 0}, "pseudo_max"),
+        ({"pseudo_max": "all"}, "pseudo_max"),
+        ({"pseudo_max": True}, "pseudo_max"),
+        ({"mle_max_points": 10}, "mle_max_points"),
+    ],
 )
 def test_bad_parameters(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -172,4 +179,28 @@ def test_bench_smoke():
     out = bench_decision(n=100, peers=2, repeats=3, baseline_repeats=1)
     for key in ("n", "peers", "repeats", "p50_ms", "p95_ms", "baseline_p50_ms", "speedup"):
         assert key in out
+    for key in ("refit_ms_p50", "plain_ms_p50", "refit_over_plain", "cpu_p50_ms"):
+        assert key in out
     assert out["n"] == 100 and out["p50_ms"] > 0
+
+
+def test_pseudo_input_budget_by_default_from_the_auto_swarm_size():
+    small, large = brain.bayes_swarm.PSEUDO_AUTO
+    below = BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=small - 1)
+    at = BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=small)
+    assert below.pseudo_max is None and at.pseudo_max == large
+    assert BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=500, pseudo_max=None).pseudo_max is None
+    assert BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=2, pseudo_max=7).pseudo_max == 7
+
+
+def test_log_is_thinned_incrementally_and_refits_use_the_subset():
+    rng = np.random.default_rng(8)
+    pol = BayesSwarmPolicy(CASE2, MotionSpec(), n_max=100, mle_max_points=40, refit_every=1)
+    X = rng.uniform(0.0, 2.4, (600, 2))
+    for k, n in enumerate(range(150, 601, 150), start=1):
+        st = _state(rng, n=n, k=k)
+        st = DecisionState(**{**st.__dict__, "X": X[:n], "y": _field(X[:n])})
+        d = pol.decide(st)
+        assert d.info["n"] == 100 and d.info["n_raw"] == n
+        assert pol.gp.n_mle_ == 40 and pol.gp.L_.shape == (100, 100)
+    assert pol._thinner.n_seen_ == 600

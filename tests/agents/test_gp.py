@@ -216,3 +216,108 @@ def test_cholesky_helper_is_lower():
     gp = _fixed(np.log([0.5, 1.0, 1e-4]), X, y)
     assert np.allclose(np.triu(gp.L_, 1), 0.0)
     assert cho_factor is not None
+
+
+# ---------------------------------------------------------------- the bounded-cost refit
+def _sk_theta(X, y, ell0):
+    """scikit-learn's MLE on (X, y) as given (already normalised), same bounds and kernel."""
+    kern = C(1.0, (1e-2, 1e2)) * RBF(ell0, (0.05, 10.0)) + WhiteKernel(1e-4, (1e-6, 1.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        sk = GaussianProcessRegressor(kern, alpha=1e-8, normalize_y=False).fit(X, y)
+    p = sk.kernel_.get_params()
+    return np.log([p["k1__k2__length_scale"], p["k1__k1__constant_value"], p["k2__noise_level"]])
+
+
+def test_subset_mle_reaches_sklearn_optimum_on_the_strided_subset_and_factors_all():
+    X, y = _data(240, seed=3, noise=0.02)
+    kw = {"length_scale_bounds": (0.05, 10.0), "min_points_for_mle": 30}
+    gp = GaussianProcess(0.6, 1.0, 1e-4, mle_max_points=80, **kw).fit(X, y)
+    assert gp.n_mle_ == 80 and gp.L_.shape == (240, 240)
+    sub = np.floor((np.arange(80) + 0.5) * 240 / 80).astype(int)  # every third point
+    np.testing.assert_array_equal(sub, np.arange(1, 240, 3))
+    np.testing.assert_allclose(gp.theta_, _sk_theta(X[sub], gp._yn[sub], 0.6), atol=2e-2)
+    # the factor is over all points: the posterior is the exact one at the fitted theta
+    ref = _fixed(gp.theta_, X, y)
+    np.testing.assert_allclose(gp.predict(X[:50]), ref.predict(X[:50]), rtol=1e-9, atol=1e-9)
+    # without the cap: the full-data MLE, as before
+    full = GaussianProcess(0.6, 1.0, 1e-4, **kw).fit(X, y)
+    assert full.n_mle_ == 240
+    assert full.log_marginal_likelihood(full.theta_, False) >= full.log_marginal_likelihood(
+        gp.theta_, False
+    )
+
+
+def test_warm_refits_are_capped():
+    X, y = _data(200, seed=5, noise=0.02)
+    gp = GaussianProcess(0.3, 1.0, 1e-4, length_scale_bounds=(0.05, 10.0), warm_max_iter=2)
+    gp.fit(X[:100], y[:100])
+    cold_iters = gp.n_iter_
+    assert cold_iters > 2  # the first fit is cold: max_iter applies
+    gp.fit(X, y)
+    assert gp.n_iter_ <= 2
+
+
+def test_refactor_with_row_ids_reuses_the_kernel_bit_for_bit():
+    X, y = _data(160, seed=7)
+    a = GaussianProcess(0.5, 1.0, 1e-4, refit_every=100)
+    b = GaussianProcess(0.5, 1.0, 1e-4, refit_every=100)
+    sets = [np.arange(0, 100), np.r_[np.arange(0, 100, 2), np.arange(100, 130)]]
+    sets += [np.r_[np.arange(0, 100, 4), np.arange(100, 160)], np.arange(30, 90)]
+    for ids in sets:
+        ra, rb = a.update(X[ids], y[ids], ids=ids), b.update(X[ids], y[ids])
+        assert ra == rb
+        assert a.L_.tobytes() == b.L_.tobytes() and a.alpha_.tobytes() == b.alpha_.tobytes()
+    # the same names for other rows (a new log): detected, K is computed afresh
+    ids = np.arange(30, 90)
+    a.update(X[ids + 70], y[ids + 70], ids=ids)
+    b.update(X[ids + 70], y[ids + 70])
+    assert a.L_.tobytes() == b.L_.tobytes()
+
+
+@pytest.mark.parametrize("theta", THETAS)
+def test_mean_derivatives_match_finite_differences(theta):
+    X, y = _data()
+    gp = _fixed(theta, X, y)
+    Z = np.random.default_rng(2).uniform(0.0, 2.4, (5, 2))
+    mean, grad, hess = gp.predict_mean_derivatives(Z)
+    np.testing.assert_allclose(mean, gp.predict(Z), rtol=1e-12, atol=1e-12)
+    h = 1e-5
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        fd = (gp.predict(Z + e) - gp.predict(Z - e)) / (2 * h)
+        np.testing.assert_allclose(grad[:, i], fd, rtol=1e-5, atol=1e-6)
+        _, gp_, _ = gp.predict_mean_derivatives(Z + e)
+        _, gm_, _ = gp.predict_mean_derivatives(Z - e)
+        np.testing.assert_allclose(hess[:, :, i], (gp_ - gm_) / (2 * h), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("ell", [0.05, 0.6, 5.0])
+def test_variance_on_rays_equals_pointwise_variance(ell):
+    X, y = _data(70)
+    gp = _fixed(np.log([ell, 1.0, 1e-4]), X, y)
+    vm = gp.with_pseudo_inputs(np.linspace([0.2, 1.0], [1.2, 1.5], 12))
+    rng = np.random.default_rng(4)
+    a = rng.uniform(0, 2 * np.pi, 17)
+    dirs = np.stack([np.cos(a), np.sin(a)], axis=1)
+    lengths = rng.uniform(0.0, 1.0, 17)
+    pos = np.array([1.1, 1.3])
+    v0, v = vm.variance_on_rays(pos, dirs, lengths, 6)
+    k = np.arange(1, 7) / 6
+    pts = pos + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
+    ref = vm.variance_normalized(np.vstack([pos, pts.reshape(-1, 2)]))
+    assert v0 == pytest.approx(ref[0], abs=1e-13)
+    np.testing.assert_allclose(v.ravel(), ref[1:], rtol=0, atol=1e-12)
+
+
+def test_assembled_pseudo_input_factor_is_the_dense_cholesky():
+    X, y = _data(40)
+    gp = _fixed(np.log([0.6, 1.0, 1e-3]), X, y)
+    P = np.linspace([0.2, 2.0], [1.2, 2.0], 7)
+    vm = gp.with_pseudo_inputs(P)
+    ell, sf2, sn2 = np.exp(gp.theta_)
+    A = np.vstack([X, P])
+    Ky = sf2 * np.exp(-sq_dist(A, A) / (2 * ell**2)) + (sn2 + gp.jitter * sf2) * np.eye(len(A))
+    np.testing.assert_allclose(vm.L, np.linalg.cholesky(Ky), rtol=1e-8, atol=1e-10)
+    np.testing.assert_array_equal(vm.X, A)
