@@ -81,8 +81,8 @@ class BayesSwarmPolicy:
         prior_length_scale_m: prior ℓ; default a quarter of the arena's shorter side.
         near_radius_factor: points within this × V·T of the robot are kept when thinning.
         pseudo_max: at most this many peers' pseudo-inputs, thinned like the data (nearby
-            first, then spread); ``None`` keeps them all, as the paper does; ``"auto"`` (the
-            default) keeps them all below ``PSEUDO_AUTO[0]`` robots and at most
+            first, then spread); ``None`` or ``"all"`` keeps them all, as the paper does;
+            ``"auto"`` (the default) keeps them all below ``PSEUDO_AUTO[0]`` robots and at most
             ``PSEUDO_AUTO[1]`` from there on. With N robots there are ~10·(N-1) of them, so
             above ~40 robots they outnumber the n_max observations and dominate a decision's
             cost; the cap trades exactness of g for speed (``docs/performance.md``).
@@ -127,9 +127,9 @@ class BayesSwarmPolicy:
         ok_cap = (
             isinstance(pseudo_max, int) and not isinstance(pseudo_max, bool) and pseudo_max >= 1
         )
-        if not (pseudo_max is None or pseudo_max == "auto" or ok_cap):
+        if not (pseudo_max in (None, "auto", "all") or ok_cap):
             raise ValueError(
-                f"'pseudo_max' must be an int >= 1, 'auto' or None (got {pseudo_max!r})"
+                f"'pseudo_max' must be an int >= 1, 'auto', 'all' or None (got {pseudo_max!r})"
             )
         if mle_max_points is not None and not (
             isinstance(mle_max_points, int) and mle_max_points >= 30
@@ -151,6 +151,8 @@ class BayesSwarmPolicy:
         self.near_radius_factor = float(near_radius_factor)
         if pseudo_max == "auto":
             pseudo_max = None if n_robots < PSEUDO_AUTO[0] else PSEUDO_AUTO[1]
+        elif pseudo_max == "all":
+            pseudo_max = None
         self.pseudo_max = pseudo_max
         self.gp = arena_gp(
             arena,

@@ -145,7 +145,7 @@ def test_pseudo_input_cap_thins_peers_points_and_is_exact_when_not_reached():
         ({"alpha": 1.5}, "alpha"),
         ({"n_max": 3}, "n_max"),
         ({"pseudo_max": 0}, "pseudo_max"),
-        ({"pseudo_max": "all"}, "pseudo_max"),
+        ({"pseudo_max": "some"}, "pseudo_max"),
         ({"pseudo_max": True}, "pseudo_max"),
         ({"mle_max_points": 10}, "mle_max_points"),
     ],
@@ -190,6 +190,7 @@ def test_pseudo_input_budget_by_default_from_the_auto_swarm_size():
     at = BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=small)
     assert below.pseudo_max is None and at.pseudo_max == large
     assert BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=500, pseudo_max=None).pseudo_max is None
+    assert BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=500, pseudo_max="all").pseudo_max is None
     assert BayesSwarmPolicy(CASE4, MotionSpec(), n_robots=2, pseudo_max=7).pseudo_max == 7
 
 
