@@ -8,7 +8,9 @@ root with the package installed::
     python tests/data/golden/record.py
 
 Recorded on 2026-12-16 from commit 9dde921 (before the structure refactor of issue 9), so that
-the refactor can be shown not to change a single seeded result.
+the refactor can be shown not to change a single seeded result. Re-recorded on branch
+decision-floor (issue 11): hyperparameters fitted on a subset, incremental thinning and the
+Newton x̄* search change outcomes (measured over seeds in ``docs/performance.md``).
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ VOLATILE = {
     "events_per_s",
     "processes",
     "version",
+    # added since the first recording; they name the run and where it ran
+    "run_id",
+    "endpoints",
+    "placement",
 }
 
 
