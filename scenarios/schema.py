@@ -198,9 +198,12 @@ class PolicySpec(_Model):
         return params
 
     @property
-    def alpha(self) -> float | None:
-        """``params.alpha`` if given (Bayes-Swarm's exploitation weight), else None."""
+    def alpha(self) -> float | str | None:
+        """``params.alpha`` if given (Bayes-Swarm's exploitation weight: a number, or
+        ``"auto"`` for the adaptive one), else None."""
         value = self.params.get("alpha")
+        if isinstance(value, str):
+            return value
         return float(value) if isinstance(value, int | float) else None
 
 
@@ -266,7 +269,7 @@ class Scenario(_Model):
         self,
         *,
         robots: int | None = None,
-        alpha: float | None = None,
+        alpha: float | str | None = None,
         policy: str | None = None,
         seed: int | None = None,
         t_max: float | None = None,
@@ -285,7 +288,7 @@ class Scenario(_Model):
 
         Args:
             robots: ``robots.count``.
-            alpha: ``policy.params.alpha``.
+            alpha: ``policy.params.alpha`` (a number, or ``"auto"``).
             policy: ``policy.name``.
             seed: ``seed``.
             t_max: ``mission.t_max`` in seconds.

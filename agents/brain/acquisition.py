@@ -14,6 +14,7 @@ Candidates lie on rays from x_r; the σ samples of a ray are shared by all its c
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,7 +160,12 @@ def pseudo_inputs(segments: np.ndarray, spacing_m: float) -> np.ndarray:
 
 @dataclass
 class AcquisitionResult:
-    """The chosen waypoint and the terms of the objective there."""
+    """The chosen waypoint and the terms of the objective there.
+
+    ``dh`` and ``dg`` are the spreads (max - min) of h and g over the coarse candidate fan, i.e.
+    over the reachable disc; ``alpha`` is the α the objective used (given, or computed from the
+    spreads by a callable ``alpha``).
+    """
 
     waypoint: np.ndarray
     value: float
@@ -167,6 +173,9 @@ class AcquisitionResult:
     g: float
     exploratory: bool
     n_candidates: int
+    dh: float = 0.0
+    dg: float = 0.0
+    alpha: float = math.nan
 
 
 def maximize_acquisition(
@@ -176,7 +185,7 @@ def maximize_acquisition(
     reach_m: float,
     arena: Arena,
     *,
-    alpha: float,
+    alpha: float | Callable[[float, float], float],
     min_step_m: float,
     n_rays: int = 64,
     n_radii: int = 8,
@@ -193,6 +202,9 @@ def maximize_acquisition(
     at ±¼, ±½ of the current angular spacing around the best ray (halving the spacing each
     round), each scored at ``refine_radii`` radii. Every candidate satisfies both constraints by
     construction.
+
+    ``alpha`` is α of Eq. (8), or a function ``alpha(dh, dg)`` of the spreads of h and g over the
+    coarse fan (an adaptive α, ``agents.brain.alpha``); it is evaluated once, before refinement.
 
     No standing still: if the best step is shorter than ``min_step_m`` and is not the final
     approach onto a reachable x̄* (farther than ``near_source_m``), the robot takes the
@@ -212,8 +224,13 @@ def maximize_acquisition(
         lengths[-1] = min(lengths[-1], d_star)
     pts, g = _ray_gain(vm, position, dirs, lengths, n_radii)
     h = source_term(pts, x_star)
+    live = lengths > 0.0
+    dh = float(np.ptp(h[live])) if live.any() else 0.0
+    dg = float(np.ptp(g[live])) if live.any() else 0.0
+    if callable(alpha):
+        alpha = float(alpha(dh, dg))
     f = alpha * h + (1.0 - alpha) * g
-    f[lengths <= 0.0] = -np.inf
+    f[~live] = -np.inf
     n_cand = f.size
     j, k = np.unravel_index(int(np.argmax(f)), f.shape)
     best = (float(f[j, k]), pts[j, k].copy(), float(h[j, k]), float(g[j, k]))
@@ -253,4 +270,4 @@ def maximize_acquisition(
     dn = float(np.hypot(*d))
     if dn > reach_m:
         wp = position + d * (reach_m / dn)
-    return AcquisitionResult(wp, value, hv, gv, exploratory, n_cand)
+    return AcquisitionResult(wp, value, hv, gv, exploratory, n_cand, dh, dg, float(alpha))

@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from agents.brain.acquisition import expected_source, maximize_acquisition, pseudo_inputs
+from agents.brain.alpha import AdaptiveAlpha
 from agents.brain.downsample import downsample
 from agents.brain.first_decision import first_waypoint
 from agents.brain.gp import GaussianProcess
@@ -59,7 +60,11 @@ class BayesSwarmPolicy:
             candidate rays (``keyed_uniform(seed, "policy", "bayes-swarm", robot, k)``).
         robot, n_robots: this robot's id and the swarm size (every policy takes them; the
             decision state carries them too).
-        alpha: exploitation coefficient α of Eq. (8), in [0, 1].
+        alpha: exploitation coefficient α of Eq. (8): a number in [0, 1], or ``"auto"`` (the
+            default) for the situation-adaptive α of :class:`agents.brain.alpha.AdaptiveAlpha`.
+        auto_rule, auto_lo, auto_hi, auto_gamma, auto_decoy, auto_decoy_radius_m, auto_norm:
+            the adaptive α's settings (``AdaptiveAlpha``'s ``rule, lo, hi, gamma, decoy,
+            decoy_radius_m, norm``); ignored with a fixed α.
         n_max: down-sampling budget N_max (Alg. 2).
         refit_every: hyperparameters are re-fitted every this many decisions (Cholesky appends or
             refactorisations with fixed hyperparameters in between).
@@ -88,7 +93,7 @@ class BayesSwarmPolicy:
         seed: int = 0,
         robot: int = 0,
         n_robots: int = 1,
-        alpha: float = 0.4,
+        alpha: float | str = "auto",
         n_max: int = 400,
         refit_every: int = 4,
         n_rays: int = 64,
@@ -98,9 +103,19 @@ class BayesSwarmPolicy:
         prior_length_scale_m: float | None = None,
         near_radius_factor: float = 2.0,
         pseudo_max: int | None = None,
+        auto_rule: str = "role",
+        auto_lo: float = 0.0,
+        auto_hi: float = 1.0,
+        auto_gamma: float = 2.0,
+        auto_decoy: bool = True,
+        auto_decoy_radius_m: float | None = None,
+        auto_norm: bool = False,
     ) -> None:
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"'alpha' must be in [0, 1] (got {alpha!r})")
+        auto = alpha == "auto"
+        if not auto and not (
+            isinstance(alpha, int | float) and not isinstance(alpha, bool) and 0.0 <= alpha <= 1.0
+        ):
+            raise ValueError(f"'alpha' must be a number in [0, 1] or 'auto' (got {alpha!r})")
         if n_max < 16:
             raise ValueError(f"'n_max' must be >= 16 (got {n_max!r})")
         if n_rays < 4 or n_radii < 1 or grid_size < 2:
@@ -114,7 +129,21 @@ class BayesSwarmPolicy:
             raise ValueError(f"speed and sample rate must be > 0 (got {motion!r})")
         self.arena = arena
         self.motion = motion
-        self.alpha = float(alpha)
+        self.alpha: float | str = "auto" if auto else float(alpha)
+        self.auto_alpha: AdaptiveAlpha | None = (
+            AdaptiveAlpha(
+                rule=auto_rule,
+                lo=auto_lo,
+                hi=auto_hi,
+                gamma=auto_gamma,
+                decoy=auto_decoy,
+                decoy_radius_m=auto_decoy_radius_m,
+                norm=auto_norm,
+                epsilon_m=motion.epsilon_m,
+            )
+            if auto
+            else None
+        )
         self.n_max = int(n_max)
         self.refit_every = int(refit_every)
         self.seed = int(seed)
@@ -160,6 +189,7 @@ class BayesSwarmPolicy:
             return Decision(waypoint=wp, expected_source=None, info={"first": 1.0})
         t0 = time.perf_counter()  # diagnostics only: never feeds a decision
         n_raw = X.shape[0]
+        X_raw = X
         if n_raw > self.n_max:
             keep = downsample(X, self.n_max, position, self.near_radius_factor * reach)
             X, y = X[keep], y[keep]
@@ -173,6 +203,13 @@ class BayesSwarmPolicy:
         if self.pseudo_max is not None and P.shape[0] > self.pseudo_max:
             P = P[downsample(P, self.pseudo_max, position, self.near_radius_factor * reach)]
         vm = self.gp.with_pseudo_inputs(P)
+        if self.auto_alpha is not None:
+            choice = self.auto_alpha.choose(
+                self.gp, self.arena, x_star, position, X_raw, state.peer_segments
+            )
+            alpha = choice.alpha
+        else:
+            choice, alpha = None, self.alpha
         phase = keyed_uniform(self.seed, "policy", self.name, state.robot, state.decision_index)
         res = maximize_acquisition(
             vm,
@@ -180,7 +217,7 @@ class BayesSwarmPolicy:
             position,
             reach,
             self.arena,
-            alpha=self.alpha,
+            alpha=alpha,
             min_step_m=self.sample_spacing_m,
             n_rays=self.n_rays,
             n_radii=self.n_radii,
@@ -204,5 +241,15 @@ class BayesSwarmPolicy:
             "length_scale": hp["length_scale"],
             "noise_var": hp["noise_var"],
             "step_m": float(math.hypot(*(res.waypoint - position))),
+            "alpha": res.alpha,
+            "dh": res.dh,
+            "dg": res.dg,
         }
+        if choice is not None:
+            info.update(
+                C=choice.coverage,
+                role=choice.role,
+                decoy=choice.decoy,
+                d_sample_m=choice.d_sample_m,
+            )
         return Decision(waypoint=res.waypoint, expected_source=x_star, info=info)

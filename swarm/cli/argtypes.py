@@ -14,6 +14,7 @@ from typing import Any
 from swarm.errors import UsageError
 
 __all__ = [
+    "ALPHA",
     "FRACTION",
     "ID_RANGE",
     "NONNEG_INT",
@@ -68,6 +69,21 @@ POSITIVE_FLOAT = number(float, low=0.0, low_open=True, expected="a finite number
 TIMEOUT_S = number(float, low=0.0, low_open=True, high=1e7, expected="seconds in (0, 1e7]")
 """A wall-time limit: bounded so that waits and timers never overflow (10^7 s is 115 days)."""
 NONNEG_FLOAT = number(float, low=0.0, expected="a finite number >= 0")
+
+
+def alpha(text: str) -> float | str:
+    """Bayes-Swarm's exploitation weight: a number in [0, 1], or ``auto`` (the adaptive α)."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return FRACTION(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"must be a number in [0, 1] or 'auto' (got {text!r})"
+        ) from None
+
+
+ALPHA = alpha
 
 
 def times(text: str) -> tuple[float, ...]:

@@ -61,7 +61,8 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         for col in ("name", "description", "robots", "t_max (s)", "default α"):
             t.add_column(col)
         for r in rows:
-            t.add_row(r[0], r[1], str(r[2]), f"{r[3]:g}", "—" if r[4] is None else f"{r[4]:g}")
+            a = "—" if r[4] is None else r[4] if isinstance(r[4], str) else f"{r[4]:g}"
+            t.add_row(r[0], r[1], str(r[2]), f"{r[3]:g}", a)
         Console().print(t)
         return 0
     if not args.name:

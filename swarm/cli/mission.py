@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.cli.argtypes import (
-    FRACTION,
+    ALPHA,
     ID_RANGE,
     NONNEG_INT,
     POSITIVE_FLOAT,
@@ -28,7 +28,7 @@ __all__ = ["COMMANDS", "add_parsers", "mission_spec"]
 def _mission_options(p: argparse.ArgumentParser, *, count_flag: str = "--robots") -> None:
     p.add_argument("scenario", help="built-in name (see 'swarm scenarios') or a .toml path")
     p.add_argument(count_flag, dest="robots", type=POSITIVE_INT, help="swarm size")
-    p.add_argument("--alpha", type=FRACTION, help="Bayes-Swarm exploitation weight in [0, 1]")
+    p.add_argument("--alpha", type=ALPHA, help="Bayes-Swarm exploitation weight: [0, 1] or auto")
     p.add_argument("--seed", type=NONNEG_INT, help="mission seed (default: the scenario's)")
     p.add_argument("--policy", help="search policy (see 'swarm policies')")
     p.add_argument("--t-max", dest="t_max", type=POSITIVE_FLOAT, help="mission time limit, s")

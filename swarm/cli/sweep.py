@@ -21,7 +21,7 @@ from swarm.sweep.grid import (
     SweepError,
     expand,
     load_sweep_file,
-    parse_float_range,
+    parse_alpha_list,
     parse_int_range,
 )
 from swarm.sweep.table import RESULTS_CSV
@@ -41,15 +41,10 @@ def _split_names(text: str) -> list[str]:
     return [s.strip() for s in text.split(",") if s.strip()]
 
 
-def _alpha_list(text: str) -> list[float | None]:
-    """``0:1:0.5,default`` -> [0.0, 0.5, 1.0, None] (``default``: the scenario's alpha)."""
-    out: list[float | None] = []
-    for part in text.split(","):
-        if part.strip() == "default":
-            out.append(None)
-        else:
-            out.extend(parse_float_range(part, "--alpha"))
-    return list(dict.fromkeys(out))
+def _alpha_list(text: str) -> list[float | str | None]:
+    """``0:1:0.5,auto,default`` -> [0.0, 0.5, 1.0, "auto", None] (``auto``: the adaptive α,
+    ``default``: the scenario's alpha)."""
+    return parse_alpha_list(text, "--alpha")
 
 
 def _params(items: Iterable[str]) -> dict[str, Any]:
@@ -191,7 +186,7 @@ def add_parsers(sub: Any) -> None:
         "sweep",
         help="run a grid of missions in parallel (resumable), one CSV row per mission",
         description="Run scenarios x policies x alphas x robots x faults x seeds. Ranges: "
-        "--alpha 0:1:0.1 or 0,0.4,default; --seeds 0-9; --robots 2,5,10.",
+        "--alpha 0:1:0.1 or auto,0.4,default; --seeds 0-9; --robots 2,5,10.",
     )
     p.add_argument("file", nargs="?", type=Path, help="a TOML sweep file")
     p.add_argument(
@@ -201,7 +196,9 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("--quick", action="store_true", help="the study's small version (minutes)")
     p.add_argument("--scenario", help="scenario names or .toml paths, comma-separated")
     p.add_argument("--policy", help="policy names, comma-separated (default bayes-swarm)")
-    p.add_argument("--alpha", help="alphas: 0:1:0.1, 0,0.4 or 'default' (the scenario's)")
+    p.add_argument(
+        "--alpha", help="alphas: 0:1:0.1, 0,0.4, 'auto' (adaptive) or 'default' (the scenario's)"
+    )
     p.add_argument("--robots", help="swarm sizes: 2,5,10 or 2:20:2 (default: the scenario's)")
     p.add_argument("--seeds", help="seeds: 0-9 or 0,3,7 (default 0)")
     p.add_argument("--t-max", dest="t_max", type=POSITIVE_FLOAT, help="mission time limit, s")

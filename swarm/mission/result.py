@@ -51,7 +51,7 @@ class MissionResult(BaseModel):
     scenario: str
     policy: str
     robots: int
-    alpha: float | None
+    alpha: float | str | None
     seed: int
     clock: str
     processes: int
@@ -93,6 +93,8 @@ class MissionResult(BaseModel):
     run_id: str = ""
     endpoints: list[str] = []
     placement: str = "in-process"
+    bound_s: float | None = None
+    noise_std: float | None = None
 
     def comparable(self) -> dict[str, Any]:
         """The fields that must repeat exactly for a seeded mission (``VARYING_FIELDS`` out)."""
@@ -101,6 +103,21 @@ class MissionResult(BaseModel):
 
 def _float_or_none(x: Any) -> float | None:
     return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else None
+
+
+def _alpha(x: Any) -> float | str | None:
+    """The α a mission ran with: a number, ``"auto"`` (the adaptive α), or None."""
+    return x if isinstance(x, str) else _float_or_none(x)
+
+
+def straight_line_bound_s(source: Any, start: Any, epsilon_m: float, speed_mps: float) -> float:
+    """(|source - start| - ε) / V: the earliest any robot can come within ε of the source.
+
+    The physical limit of a mission's completion time, whatever the policy; 0 when the start
+    is already within ε.
+    """
+    d = math.hypot(float(source[0]) - float(start[0]), float(source[1]) - float(start[1]))
+    return max(d - float(epsilon_m), 0.0) / float(speed_mps)
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -140,7 +157,7 @@ def assemble_result(out: MissionOutcome, processes: int | None = None) -> Missio
         scenario=s.name,
         policy=s.policy.name,
         robots=n,
-        alpha=_float_or_none(policy_param(s, "alpha")),
+        alpha=_alpha(policy_param(s, "alpha")),
         seed=int(s.seed),
         clock=spec.clock,
         processes=int(processes),
@@ -186,4 +203,8 @@ def assemble_result(out: MissionOutcome, processes: int | None = None) -> Missio
         run_id=spec.run,
         endpoints=list(out.endpoints),
         placement=out.placement,
+        bound_s=straight_line_bound_s(
+            sim.source, s.robots.start, s.mission.epsilon, s.robots.speed
+        ),
+        noise_std=float(s.field.noise_std),
     )

@@ -82,7 +82,7 @@ def build_mission_spec(
     scenario: str | Path | Scenario,
     *,
     robots: int | None = None,
-    alpha: float | None = None,
+    alpha: float | str | None = None,
     policy: str | None = None,
     seed: int | None = None,
     t_max: float | None = None,

@@ -60,10 +60,14 @@ def mission_spec_for(run: RunSpec):
     Raises:
         ScenarioError, ConfigError, PolicyError: a bad scenario, fault or policy parameter.
     """
+    from scenarios import load_scenario
     from swarm.mission.spec import build_mission_spec
 
+    scenario: Any = run.scenario
+    if run.noise_std is not None:  # a study factor: field.noise_std of the named scenario
+        scenario = load_scenario(run.scenario).with_overrides(noise_std=run.noise_std)
     return build_mission_spec(
-        run.scenario,
+        scenario,
         robots=run.robots,
         alpha=run.alpha,
         policy=run.policy,

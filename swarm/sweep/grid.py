@@ -10,6 +10,8 @@ Ranges on the command line and in sweep files:
 
 - floats: ``0:1:0.1`` (start:stop:step, stop included, values rounded to 10 decimals so that
   ``0.30000000000000004`` never appears), lists ``0,0.02,0.1`` and mixtures ``0:0.1:0.02,0.4``;
+- alphas also take ``auto`` (Bayes-Swarm's adaptive α) and ``default`` (the scenario's):
+  ``auto,0.02,0.1``;
 - integers: ``0-9``, ``2,5,10``, ``0-4,10``, ``2:10:2``.
 """
 
@@ -35,6 +37,7 @@ __all__ = [
     "expand",
     "expand_fault_grid",
     "load_sweep_file",
+    "parse_alpha_list",
     "parse_float_range",
     "parse_int_range",
     "run_key",
@@ -47,6 +50,10 @@ MAX_RANGE = 100_000
 
 
 ParamValue = bool | int | float | str
+Alpha = float | str | None
+"""An alpha of a grid: a number in [0, 1], ``"auto"`` (the adaptive α), or None (the
+scenario's own)."""
+AUTO = "auto"
 
 
 # -- ranges ----------------------------------------------------------------------------------
@@ -136,6 +143,25 @@ def parse_int_range(text: str, what: str = "range", minimum: int = 0) -> list[in
     return list(dict.fromkeys(out))
 
 
+def parse_alpha_list(text: str, what: str = "--alpha") -> list[Alpha]:
+    """``auto,0:0.2:0.1,default`` -> ["auto", 0.0, 0.1, 0.2, None]: float ranges, ``auto`` (the
+    adaptive α) and ``default`` (the scenario's own), in the given order, duplicates removed.
+
+    Raises:
+        SweepError: as :func:`parse_float_range` for the numeric items.
+    """
+    out: list[Alpha] = []
+    for part in str(text).split(","):
+        item = part.strip()
+        if item == "default":
+            out.append(None)
+        elif item == AUTO:
+            out.append(AUTO)
+        else:
+            out.extend(parse_float_range(item, what))
+    return list(dict.fromkeys(out))
+
+
 def expand_fault_grid(items: Sequence[str]) -> list[list[str]]:
     """``["loss=0,0.1", "range=5,10"]`` -> the product of settings, each a list of KEY=VALUE.
 
@@ -186,7 +212,9 @@ def _as_list(v: Any) -> Any:
 class SweepGrid(BaseModel):
     """One Cartesian product of mission parameters.
 
-    ``None`` in ``alphas`` or ``robots`` means the scenario's own default; ``faults`` lists
+    ``None`` in ``alphas`` or ``robots`` means the scenario's own default, ``"auto"`` in
+    ``alphas`` the adaptive α; ``noise_std`` lists measurement-noise levels (``field.noise_std``
+    overrides; ``None``: the scenario's); ``faults`` lists
     fault settings (each a list of ``KEY=VALUE`` as for ``--fault``; ``[]`` = no extra faults),
     multiplied by the product of ``fault_grid`` (``["loss=0,0.1,0.3"]``). Range strings are
     accepted where lists are: ``alphas = "0:1:0.1"``, ``seeds = "0-9"``, ``robots = "2,5,10"``.
@@ -196,8 +224,9 @@ class SweepGrid(BaseModel):
 
     scenarios: list[str] = Field(min_length=1)
     policies: list[str] = Field(default_factory=lambda: ["bayes-swarm"], min_length=1)
-    alphas: list[float | None] = Field(default_factory=lambda: [None], min_length=1)
+    alphas: list[Alpha] = Field(default_factory=lambda: [None], min_length=1)
     robots: list[int | None] = Field(default_factory=lambda: [None], min_length=1)
+    noise_std: list[float | None] = Field(default_factory=lambda: [None], min_length=1)
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
     faults: list[list[str]] = Field(default_factory=lambda: [[]], min_length=1)
     fault_grid: list[str] = Field(default_factory=list)
@@ -218,15 +247,39 @@ class SweepGrid(BaseModel):
     @classmethod
     def _alphas(cls, v: Any) -> Any:
         if isinstance(v, str):
-            return parse_float_range(v, "alphas")
+            return parse_alpha_list(v, "alphas")
         return [None if a in (None, "default") else a for a in _as_list(v)]
 
     @field_validator("alphas")
     @classmethod
-    def _alphas_unit(cls, v: list[float | None]) -> list[float | None]:
+    def _alphas_unit(cls, v: list[Alpha]) -> list[Alpha]:
+        out: list[Alpha] = []
         for a in v:
-            if a is not None and not 0.0 <= a <= 1.0:
-                raise ValueError(f"alpha must be in [0, 1] (got {a:g})")
+            if isinstance(a, str):
+                if a != AUTO:
+                    raise ValueError(f"alpha must be a number in [0, 1] or 'auto' (got {a!r})")
+                out.append(a)
+            elif a is None:
+                out.append(None)
+            elif not 0.0 <= a <= 1.0:
+                raise ValueError(f"alpha must be in [0, 1] or 'auto' (got {a:g})")
+            else:
+                out.append(round(float(a), ROUND_DIGITS))
+        return out
+
+    @field_validator("noise_std", mode="before")
+    @classmethod
+    def _noise(cls, v: Any) -> Any:
+        if isinstance(v, str):
+            return parse_float_range(v, "noise_std")
+        return [None if a in (None, "default") else a for a in _as_list(v)]
+
+    @field_validator("noise_std")
+    @classmethod
+    def _noise_nonneg(cls, v: list[float | None]) -> list[float | None]:
+        for a in v:
+            if a is not None and not (math.isfinite(a) and a >= 0.0):
+                raise ValueError(f"noise_std must be a finite number >= 0 (got {a:g})")
         return [None if a is None else round(float(a), ROUND_DIGITS) for a in v]
 
     @field_validator("robots", mode="before")
@@ -351,7 +404,7 @@ def load_sweep_file(path: str | Path) -> Sweep:
 class RunSpec(BaseModel):
     """One mission of a sweep: its stable key, its seed and the parameters it overrides.
 
-    ``alpha``/``robots``/``t_max_s`` ``None`` keep the scenario's value.
+    ``alpha``/``robots``/``noise_std``/``t_max_s`` ``None`` keep the scenario's value.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -360,8 +413,9 @@ class RunSpec(BaseModel):
     seed: int
     scenario: str
     policy: str
-    alpha: float | None = None
+    alpha: Alpha = None
     robots: int | None = None
+    noise_std: float | None = None
     faults: tuple[str, ...] = ()
     t_max_s: float | None = None
     params: dict[str, ParamValue] = Field(default_factory=dict)
@@ -370,25 +424,29 @@ class RunSpec(BaseModel):
 def run_key(
     scenario: str,
     policy: str,
-    alpha: float | None,
+    alpha: Alpha,
     robots: int | None,
     seed: int,
     faults: Iterable[str] = (),
     t_max_s: float | None = None,
     params: dict[str, ParamValue] | None = None,
+    noise_std: float | None = None,
 ) -> str:
     """The stable id of a run, e.g. ``case2|bayes-swarm|a0.4|n5|s3|f:loss=0.1;range=5``.
 
-    ``adef``/``ndef`` mark the scenario's default alpha / swarm size; ``t..`` and ``p:..`` appear
-    only when a time limit or policy parameters are given; the faults come last, joined by ``;``.
+    ``adef``/``ndef`` mark the scenario's default alpha / swarm size, ``aauto`` the adaptive
+    alpha; ``t..``, ``e..`` (noise std) and ``p:..`` appear only when a time limit, a noise level
+    or policy parameters are given; the faults come last, joined by ``;``.
     """
     parts = [
         scenario,
         policy,
-        "adef" if alpha is None else f"a{_fmt(alpha)}",
+        "adef" if alpha is None else f"a{alpha}" if isinstance(alpha, str) else f"a{_fmt(alpha)}",
         "ndef" if robots is None else f"n{robots}",
         f"s{seed}",
     ]
+    if noise_std is not None:
+        parts.append(f"e{_fmt(noise_std)}")
     if t_max_s is not None:
         parts.append(f"t{_fmt(t_max_s)}")
     if params:
@@ -410,8 +468,8 @@ def _takes_alpha(policy: str, listed: list[str] | None) -> bool:
 def expand(sweep: Sweep | SweepGrid) -> list[RunSpec]:
     """All runs of a sweep, in a deterministic order, each run key once.
 
-    Order: grid by grid, then scenario, policy, alpha, robots, fault setting, seed (seeds vary
-    fastest). Policies not in a grid's ``alpha_policies`` ignore ``alphas`` and run with the
+    Order: grid by grid, then scenario, policy, alpha, robots, noise, fault setting, seed (seeds
+    vary fastest). Policies not in a grid's ``alpha_policies`` ignore ``alphas`` and run with the
     scenario's alpha. A run appearing in two grids is kept once, at its first place.
     """
     grids = sweep.grids if isinstance(sweep, Sweep) else [sweep]
@@ -420,10 +478,12 @@ def expand(sweep: Sweep | SweepGrid) -> list[RunSpec]:
         fault_settings = g.fault_settings()
         for scenario, policy in itertools.product(g.scenarios, g.policies):
             alphas = g.alphas if _takes_alpha(policy, g.alpha_policies) else [None]
-            for alpha, robots, faults, seed in itertools.product(
-                dict.fromkeys(alphas), g.robots, fault_settings, g.seeds
+            for alpha, robots, noise, faults, seed in itertools.product(
+                dict.fromkeys(alphas), g.robots, g.noise_std, fault_settings, g.seeds
             ):
-                key = run_key(scenario, policy, alpha, robots, seed, faults, g.t_max_s, g.params)
+                key = run_key(
+                    scenario, policy, alpha, robots, seed, faults, g.t_max_s, g.params, noise
+                )
                 if key not in out:
                     out[key] = RunSpec(
                         run_key=key,
@@ -432,6 +492,7 @@ def expand(sweep: Sweep | SweepGrid) -> list[RunSpec]:
                         policy=policy,
                         alpha=alpha,
                         robots=robots,
+                        noise_std=noise,
                         faults=tuple(faults),
                         t_max_s=g.t_max_s,
                         params=dict(g.params),

@@ -45,13 +45,15 @@ the full limit one such mission costs minutes of wall time); a baseline not done
 not found. Exhaustive search keeps its full limit (it is the yardstick of the speed-up)."""
 
 
-def default_alpha(scenario: str) -> float | None:
+def default_alpha(scenario: str) -> float | str | None:
     """The alpha a scenario runs with when none is given (its ``[policy.params]`` alpha, else
-    the policy's default); None if its policy takes no alpha."""
+    the policy's default): a number or ``"auto"``; None if its policy takes no alpha."""
     from scenarios import load_scenario
     from swarm.mission.spec import policy_param
 
     value = policy_param(load_scenario(scenario), "alpha")
+    if isinstance(value, str):
+        return value
     return float(value) if isinstance(value, int | float) else None
 
 

@@ -102,6 +102,8 @@ RESULT_COLUMNS = (
     "run_id",
     "endpoints",
     "placement",
+    "bound_s",
+    "noise_std",
 )
 """The fields of :class:`swarm.mission.MissionResult`, in its order (empty in a failed row)."""
 
@@ -134,11 +136,20 @@ def cell(v: Any) -> str:
     return " ".join(str(v).split("\n")).replace("\r", " ")
 
 
+_ALPHA_COLUMNS = frozenset({"alpha", "spec_alpha"})
+"""A number, or the string ``auto`` (Bayes-Swarm's adaptive α), which stays a string."""
+
+
 def _decode(column: str, text: str) -> Any:
     if text == "":
         return None
     if column in _STRING_COLUMNS:
         return text
+    if column in _ALPHA_COLUMNS:
+        try:
+            return float(text)
+        except ValueError:
+            return text
     if column in _JSON_COLUMNS:
         return json.loads(text)
     if text in ("true", "false"):

@@ -1,0 +1,216 @@
+"""A situation-adaptive exploitation weight α for Bayes-Swarm's Eq. (8) (``alpha = "auto"``).
+
+The paper fixes α by hand and names a situation-adaptive α as its future work (Sec. 6). A fixed
+α fails across arenas because it sets a *capture radius* around x̄*: over the reachable disc
+(radius V·T) the spread of g, Δg, collapses when V·T is small against the GP length-scale
+(~1e-3 on a 48 m arena, ~0.1 on a 2.4 m one), while h's spread Δh falls like 4/d³ with the
+distance d to x̄*. Exploitation wins where α·Δh > (1-α)·Δg, so α fixes a radius (3 m at 0.02,
+11 m at 0.4 on case 4) inside which the swarm is pulled onto x̄*, a decoy as readily as the
+source.
+
+:class:`AdaptiveAlpha` computes α per decision from what the robot knows (its data, the peers'
+plans, its GP) with no reference to the signal's values, which the GP gets confidently wrong on a
+decoy (its amplitude reflects only what was seen). Three ingredients, each a rule of its own
+(``rule``) so that the candidates can be measured one against another
+(``docs/policies.md``, "Adaptive α: candidates and measurements"):
+
+- **roles** (``rule="role"``, the default): the robot nearest to x̄* (own position against the
+  peers' planned end points) is the *verifier* and exploits with ``hi``; every other robot is an
+  *explorer* with ``lo``. One robot checks the swarm's best guess while the rest keep gaining
+  knowledge — the behaviour the paper's Fig. 5(b) shows at its best α ("one robot reaches the
+  source while the others are still exploring"). The swarm size enters by itself.
+- **coverage schedule** (``rule="coverage"``): α = lo + (hi - lo)·C^γ with the coverage
+  C = 1 - mean over a grid of the arena of σ²/σ_f² (the posterior variance reduction behind
+  GP-UCB's information-gain bound; Srinivas et al. 2010).
+- **spread normalisation** (``norm=True``): α is read as a weight w of the spread-normalised
+  objective w·h/Δh + (1-w)·g/Δg, which has the argmax of α'·h + (1-α')·g with
+  α' = w·Δg / (w·Δg + (1-w)·Δh).
+
+and one clause that applies to every rule:
+
+- **decoy clause** (``decoy=True``): the mission ends when a robot comes within ε of the source,
+  so once a sample lies within ``decoy_radius_m`` (default ε) of x̄* and the robot is still
+  deciding, x̄* is not the source. Then α = 0 for every robot (pure knowledge gain) until the
+  GP's argmax moves to a point nobody has sampled. This is Bayes-Swarm-P's "known fake source"
+  rule with the one fact a robot can rely on. No memory is kept: a noisy field can put x̄* off a
+  sample near the true source, and the next x̄* is checked again.
+
+Pure numpy: no I/O, no clock, deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.brain.gp import GaussianProcess
+from transport.geometry import Arena
+
+__all__ = ["RULES", "AdaptiveAlpha", "AlphaChoice", "coverage", "normalised_alpha"]
+
+RULES = ("role", "coverage", "const")
+"""The α rules :class:`AdaptiveAlpha` knows (``const``: ``hi`` always; with the decoy clause)."""
+
+
+def coverage(gp: GaussianProcess, arena: Arena, grid_size: int = 16) -> float:
+    """C = 1 - mean σ²(x)/σ_f² over a ``grid_size``² grid of cell centres of the arena.
+
+    σ² is the GP's latent posterior variance given its data (Eq. 4), σ_f² its prior variance, so
+    C ∈ [0, 1]: 0 before any observation, → 1 as the data cover the arena at the GP's
+    length-scale. Adding data never lowers it (variance reduction is monotone).
+
+    Args:
+        gp: a fitted GP.
+        arena: the arena.
+        grid_size: nodes per axis.
+
+    Returns:
+        C in [0, 1].
+    """
+    lo, hi = arena.lower, arena.upper
+    xs = lo[0] + (np.arange(grid_size) + 0.5) * (hi[0] - lo[0]) / grid_size
+    ys = lo[1] + (np.arange(grid_size) + 0.5) * (hi[1] - lo[1]) / grid_size
+    pts = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    var = gp.with_pseudo_inputs(None).variance_normalized(pts)
+    return float(np.clip(1.0 - var.mean(), 0.0, 1.0))
+
+
+def normalised_alpha(w: float, dh: float, dg: float) -> float:
+    """α' with argmax of α'·h + (1-α')·g equal to that of w·h/Δh + (1-w)·g/Δg.
+
+    w·h/Δh + (1-w)·g/Δg = K·(α'·h + (1-α')·g) with K = w/Δh + (1-w)/Δg > 0, hence
+    α' = w·Δg / (w·Δg + (1-w)·Δh). A zero spread leaves the other term alone; both zero give w.
+    """
+    num, den = w * dg, w * dg + (1.0 - w) * dh
+    return float(num / den) if den > 0.0 else float(w)
+
+
+@dataclass(frozen=True)
+class AlphaChoice:
+    """One decision's α and why.
+
+    Attributes:
+        alpha: α of Eq. (8) (a number), or a function of the fan's spreads (Δh, Δg) when the
+            rule normalises by them (then the acquisition reports the number it used).
+        coverage: C of :func:`coverage`, in [0, 1].
+        role: 1.0 for the verifier (the robot nearest x̄*), 0.0 for an explorer.
+        decoy: 1.0 when x̄* has been sampled (within ``decoy_radius_m``), else 0.0.
+        d_sample_m: distance from x̄* to the nearest observation, metres.
+    """
+
+    alpha: float | Callable[[float, float], float]
+    coverage: float
+    role: float
+    decoy: float
+    d_sample_m: float
+
+
+class AdaptiveAlpha:
+    """The situation-adaptive α of ``alpha = "auto"`` (see the module docstring).
+
+    Args:
+        rule: ``"role"`` (verifier ``hi``, explorers ``lo``), ``"coverage"``
+            (lo + (hi - lo)·C^γ) or ``"const"`` (``hi``).
+        lo, hi: the low and high α (in [0, 1], lo <= hi).
+        gamma: the coverage exponent γ (> 0).
+        decoy: apply the decoy clause.
+        decoy_radius_m: a sample this close to x̄* marks it as not the source; default the
+            mission's ε (``epsilon_m``).
+        norm: read the rule's value as the weight w of the spread-normalised objective.
+        grid_size: nodes per axis of the coverage grid.
+        epsilon_m: the mission's success radius ε.
+
+    Raises:
+        ValueError: a parameter out of range.
+    """
+
+    def __init__(
+        self,
+        *,
+        rule: str = "role",
+        lo: float = 0.0,
+        hi: float = 1.0,
+        gamma: float = 2.0,
+        decoy: bool = True,
+        decoy_radius_m: float | None = None,
+        norm: bool = False,
+        grid_size: int = 16,
+        epsilon_m: float = 0.05,
+    ) -> None:
+        if rule not in RULES:
+            raise ValueError(f"'auto_rule' must be one of {', '.join(RULES)} (got {rule!r})")
+        for name, v in (("auto_lo", lo), ("auto_hi", hi)):
+            if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
+                raise ValueError(f"'{name}' must be a number in [0, 1] (got {v!r})")
+        if lo > hi:
+            raise ValueError(f"'auto_lo' must be <= 'auto_hi' (got {lo!r} > {hi!r})")
+        if not (isinstance(gamma, int | float) and math.isfinite(gamma) and gamma > 0.0):
+            raise ValueError(f"'auto_gamma' must be a finite number > 0 (got {gamma!r})")
+        radius = epsilon_m if decoy_radius_m is None else decoy_radius_m
+        if not (isinstance(radius, int | float) and math.isfinite(radius) and radius >= 0.0):
+            raise ValueError(f"'auto_decoy_radius_m' must be a number >= 0 (got {radius!r})")
+        if not (isinstance(grid_size, int) and grid_size >= 2):
+            raise ValueError(f"'grid_size' must be an int >= 2 (got {grid_size!r})")
+        self.rule = rule
+        self.lo = float(lo)
+        self.hi = float(hi)
+        self.gamma = float(gamma)
+        self.decoy = bool(decoy)
+        self.decoy_radius_m = float(radius)
+        self.norm = bool(norm)
+        self.grid_size = int(grid_size)
+
+    def choose(
+        self,
+        gp: GaussianProcess,
+        arena: Arena,
+        x_star: np.ndarray,
+        position: np.ndarray,
+        X: np.ndarray,
+        peer_segments: np.ndarray,
+    ) -> AlphaChoice:
+        """α for one decision.
+
+        Args:
+            gp: the robot's fitted GP (its data only; the peers' plans do not enter C).
+            arena: the arena.
+            x_star: x̄* of this decision (Eq. 11).
+            position: the robot's position x_r.
+            X: every observation the robot knows (own and peers', before down-sampling: a
+                thinned set could drop the sample that marks a decoy), shape (n, 2).
+            peer_segments: the peers' planned segments (start, end), shape (m, 2, 2).
+
+        Returns:
+            The choice with its diagnostics.
+        """
+        x_star = np.asarray(x_star, dtype=np.float64)
+        X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
+        c = coverage(gp, arena, self.grid_size)
+        d_sample = float(np.sqrt(((X - x_star) ** 2).sum(axis=1).min())) if len(X) else math.inf
+        ends = np.asarray(peer_segments, dtype=np.float64).reshape(-1, 2, 2)[:, 1, :]
+        d_self = float(np.hypot(*(np.asarray(position, dtype=np.float64) - x_star)))
+        d_peer = float(np.sqrt(((ends - x_star) ** 2).sum(axis=1)).min()) if len(ends) else math.inf
+        verifier = d_self <= d_peer
+        is_decoy = self.decoy and d_sample <= self.decoy_radius_m
+        if is_decoy:
+            value = 0.0  # x̄* is known not to be the source: knowledge gain only
+        elif self.rule == "role":
+            value = self.hi if verifier else self.lo
+        elif self.rule == "coverage":
+            value = self.lo + (self.hi - self.lo) * c**self.gamma
+        else:
+            value = self.hi
+        alpha: float | Callable[[float, float], float] = value
+        if self.norm and not is_decoy:
+            w = value
+            alpha = lambda dh, dg: normalised_alpha(w, dh, dg)  # noqa: E731
+        return AlphaChoice(
+            alpha=alpha,
+            coverage=c,
+            role=float(verifier),
+            decoy=float(is_decoy),
+            d_sample_m=d_sample if math.isfinite(d_sample) else -1.0,
+        )
