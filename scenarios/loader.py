@@ -5,7 +5,10 @@ TOML file. Built-ins are package data under ``scenarios/builtin/``, read with
 ``importlib.resources`` so they work from a wheel or a zip as well as from a checkout.
 
 Name resolution: a string that names a built-in is the built-in, even if a file of that name
-exists in the working directory (write ``./case1`` to mean the file). Anything else is a path.
+exists in the working directory (write ``./case1`` to mean the file). A string
+``gen:FAMILY:SEED`` or ``gen:FAMILY:SEED:ARENA`` is a generated field
+(:func:`scenarios.generate.generate`), drawn again wherever it is loaded, so sweeps and worker
+processes need no file. Anything else is a path.
 """
 
 from __future__ import annotations
@@ -46,14 +49,16 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
     """Load a built-in scenario by name, or a scenario file by path.
 
     Args:
-        name_or_path: a built-in name (see :func:`builtin_names`) or a path to a TOML file.
-            A :class:`os.PathLike` is always a path.
+        name_or_path: a built-in name (see :func:`builtin_names`), a generated field
+            ``gen:FAMILY:SEED[:ARENA]`` (see :mod:`scenarios.generate`) or a path to a TOML
+            file. A :class:`os.PathLike` is always a path.
 
     Returns:
         The validated scenario.
 
     Raises:
         ScenarioNotFound: a string that is neither a built-in name nor an existing file.
+        ScenarioError: a ``gen:`` name that is malformed (family, seed or arena).
         ScenarioError: the file cannot be read, is not valid TOML or fails validation; the
             message names the file, the field and the bad value.
     """
@@ -61,6 +66,14 @@ def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
         name = name_or_path
         text = resources.files("scenarios").joinpath("builtin", f"{name}.toml").read_text("utf-8")
         return parse_scenario(text, source=f"builtin/{name}.toml")
+    if isinstance(name_or_path, str) and name_or_path.startswith("gen:"):
+        from scenarios.generate import generate, parse_generated_name
+
+        try:
+            family, seed, arena = parse_generated_name(name_or_path)
+            return generate(family, seed, arena)
+        except ValueError as exc:
+            raise ScenarioError(str(exc), source=name_or_path) from None
     path = Path(name_or_path)
     if not path.is_file():
         if isinstance(name_or_path, str) and not _looks_like_path(name_or_path):

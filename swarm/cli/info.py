@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
-from swarm.cli.argtypes import POSITIVE_INT
+from swarm.cli.argtypes import NONNEG_INT, POSITIVE_FLOAT, POSITIVE_INT
 from swarm.errors import UsageError
 
 __all__ = ["COMMANDS", "add_parsers"]
@@ -15,10 +17,19 @@ __all__ = ["COMMANDS", "add_parsers"]
 
 def add_parsers(sub: Any) -> None:
     """Add ``scenarios``, ``policies`` and ``bench`` to the CLI's subparsers."""
-    sc = sub.add_parser("scenarios", help="list the built-in scenarios, or show one")
-    sc.add_argument("action", nargs="?", choices=["list", "show"], default="list")
-    sc.add_argument("name", nargs="?")
+    sc = sub.add_parser(
+        "scenarios",
+        help="list the built-in scenarios, show one, or generate a field",
+        description="list | show NAME | generate FAMILY --seed K [--arena SIZE] [--out FILE]. "
+        "NAME may be a generated field, gen:FAMILY:SEED[:ARENA]; families: small (2.4 m), "
+        "medium (12 m), large (48 m).",
+    )
+    sc.add_argument("action", nargs="?", choices=["list", "show", "generate"], default="list")
+    sc.add_argument("name", nargs="?", help="a scenario (show) or a family (generate)")
     sc.add_argument("--json", action="store_true")
+    sc.add_argument("--seed", type=NONNEG_INT, default=0, help="generate: the field's seed")
+    sc.add_argument("--arena", type=POSITIVE_FLOAT, help="generate: arena side in m")
+    sc.add_argument("--out", type=Path, help="generate: write the TOML here (default stdout)")
 
     pol = sub.add_parser("policies", help="list the search policies and their parameters")
     pol.add_argument("--json", action="store_true")
@@ -65,6 +76,8 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
             t.add_row(r[0], r[1], str(r[2]), f"{r[3]:g}", a)
         Console().print(t)
         return 0
+    if args.action == "generate":
+        return _generate(args)
     if not args.name:
         raise UsageError("'swarm scenarios show' needs a scenario name or path")
     s = load_scenario(args.name)
@@ -110,6 +123,37 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     params = ", ".join(f"{k} = {v}" for k, v in sorted(s.policy.params.items()))
     t.add_row("policy", f"{s.policy.name}" + (f" ({params})" if params else ""))
     Console().print(t)
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    """``swarm scenarios generate FAMILY --seed K [--arena SIZE] [--out FILE]``: the TOML."""
+    from agents.blas import pin_one_blas_thread
+    from scenarios import dumps_scenario
+    from scenarios.generate import FAMILIES, generate
+
+    if not args.name:
+        raise UsageError(
+            f"'swarm scenarios generate' needs a family ({', '.join(sorted(FAMILIES))})"
+        )
+    if args.name not in FAMILIES:
+        raise UsageError(
+            f"unknown family {args.name!r} (expected one of {', '.join(sorted(FAMILIES))})"
+        )
+    pin_one_blas_thread()  # the rules' maximisations are ~30x slower with a BLAS pool
+    text = (
+        f"# swarm scenarios generate {args.name} --seed {args.seed}"
+        + (f" --arena {args.arena:g}" if args.arena is not None else "")
+        + f"; also loadable as gen:{args.name}:{args.seed}"
+        + (f":{args.arena:g}" if args.arena is not None else "")
+        + "\n"
+        + dumps_scenario(generate(args.name, args.seed, args.arena))
+    )
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.write_text(text)
+        print(f"wrote {args.out}", file=sys.stderr)
     return 0
 
 
