@@ -117,7 +117,9 @@ def parse_generated_name(name: str) -> tuple[str, int, float | None]:
     try:
         seed = int(parts[2])
     except ValueError:
-        raise ValueError(f"the seed must be an integer >= 0 (got {parts[2]!r} in {name!r})") from None
+        raise ValueError(
+            f"the seed must be an integer >= 0 (got {parts[2]!r} in {name!r})"
+        ) from None
     if seed < 0:
         raise ValueError(f"the seed must be an integer >= 0 (got {seed} in {name!r})")
     arena = None
@@ -157,8 +159,9 @@ def generate(family: str, seed: int, arena_m: float | None = None) -> Scenario:
         raise ValueError(f"'arena' must be a side in metres > 0 (got {arena_m!r})")
     for attempt in range(MAX_ATTEMPTS):
         draw = _draw(keyed_rng(seed, "scenario-generate", family, attempt))
-        if _acceptable(draw):
-            return _scenario(draw, family, seed, L, arena_m)
+        top = _global_max_if_acceptable(draw)
+        if top is not None:
+            return _scenario(draw, top, family, seed, L, arena_m)
     raise ValueError(f"no field of family {family!r}, seed {seed} passed the rules")
 
 
@@ -213,20 +216,21 @@ def _ascend(field: GaussianMixtureField, x0: np.ndarray) -> tuple[np.ndarray, fl
     return np.asarray(res.x, dtype=float), -float(res.fun)
 
 
-def _acceptable(draw: _Draw) -> bool:
-    """The rules of the module docstring; maxima by ascent from every peak centre and from the
-    nodes of a 21 x 21 grid that are no lower than their neighbours."""
+def _global_max_if_acceptable(draw: _Draw) -> np.ndarray | None:
+    """The field's global maximum (unit arena) if the draw passes the rules of the module
+    docstring, else None. Maxima by ascent from every peak centre and from the nodes of a
+    21 x 21 grid that are no lower than their neighbours."""
     src, _, sigma = draw.peaks[0]
     dist = float(np.hypot(*(src - draw.start)))
     if not 0.4 <= dist <= 0.9:
-        return False
+        return None
     centres = np.array([c for c, _, _ in draw.peaks])
     if (np.abs(centres) > 0.5 - _MARGIN).any():
-        return False
+        return None
     gaps = np.hypot(*(centres[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(gaps, np.inf)
     if gaps.min() < _MIN_SEPARATION:
-        return False
+        return None
     field = GaussianMixtureField(draw.peaks, [[-0.5, 0.5], [-0.5, 0.5]])
     at_centres = [_ascend(field, c) for c in centres]
     grid = field.grid(21)
@@ -240,22 +244,24 @@ def _acceptable(draw: _Draw) -> bool:
     maxima = at_centres + [_ascend(field, p) for p in grid.points[bumps.ravel()]]
     top, top_v = max(maxima, key=lambda m: m[1])
     if float(np.hypot(*(top - src))) > 0.25 * sigma:
-        return False
+        return None
     others = [val for loc, val in maxima if float(np.hypot(*(loc - top))) > 0.05 * sigma]
     if others and top_v < 1.2 * max(others):
-        return False
+        return None
     for (loc, _), (c, _, sd) in zip(at_centres[1:], draw.peaks[1:], strict=True):
         interior = bool((np.abs(loc) < 0.5 - 1e-9).all())
         if not interior or float(np.hypot(*(loc - c))) > 0.5 * sd:
-            return False  # the decoy is swallowed by a neighbour's slope: no trap
+            return None  # the decoy is swallowed by a neighbour's slope: no trap
         if np.any(np.linalg.eigvalsh(field.hessian(loc)) >= 0.0):
-            return False
-    return True
+            return None
+    return top
 
 
-def _scenario(draw: _Draw, family: str, seed: int, L: float, arena_m: float | None) -> Scenario:
+def _scenario(
+    draw: _Draw, top: np.ndarray, family: str, seed: int, L: float, arena_m: float | None
+) -> Scenario:
     half = L / 2.0
-    src = draw.peaks[0][0] * L
+    src = top * L  # the global source, a little off the source peak's centre where peaks overlap
     start = draw.start * L
     bound = max(float(np.hypot(*(src - start))) - EPSILON_M, 0.0) / SPEED_MPS
     t_max = 10.0 * math.ceil(T_MAX_FACTOR * bound / 10.0)

@@ -29,11 +29,14 @@ decoy (its amplitude reflects only what was seen). Three ingredients, each a rul
 and one clause that applies to every rule:
 
 - **decoy clause** (``decoy=True``): the mission ends when a robot comes within ε of the source,
-  so once a sample lies within ``decoy_radius_m`` (default ε) of x̄* and the robot is still
-  deciding, x̄* is not the source. Then α = 0 for every robot (pure knowledge gain) until the
-  GP's argmax moves to a point nobody has sampled. This is Bayes-Swarm-P's "known fake source"
-  rule with the one fact a robot can rely on. No memory is kept: a noisy field can put x̄* off a
-  sample near the true source, and the next x̄* is checked again.
+  so a sample p taken while the mission goes on has |source - p| > ε. If x̄* lies within
+  ε - e of p, the source is not within e of x̄*: x̄* is not an estimate of the source to within e
+  but a decoy. With e = ε/2 (``decoy_radius_m`` = ε/2 by default) α = 0 for every robot (pure
+  knowledge gain) until the GP's argmax moves to a point nobody has sampled. This is
+  Bayes-Swarm-P's "known fake source" rule with the one fact a robot can rely on. A radius of ε
+  itself (e = 0) also fires when x̄* is a refined estimate of the true source a few centimetres
+  from a sample, and stops the final approach (measured: gen:small:105). No memory is kept: a
+  noisy field can put x̄* off a sample near the true source, and the next x̄* is checked again.
 
 Pure numpy: no I/O, no clock, deterministic.
 """
@@ -82,10 +85,16 @@ def normalised_alpha(w: float, dh: float, dg: float) -> float:
     """α' with argmax of α'·h + (1-α')·g equal to that of w·h/Δh + (1-w)·g/Δg.
 
     w·h/Δh + (1-w)·g/Δg = K·(α'·h + (1-α')·g) with K = w/Δh + (1-w)/Δg > 0, hence
-    α' = w·Δg / (w·Δg + (1-w)·Δh). A zero spread leaves the other term alone; both zero give w.
+    α' = w·Δg / (w·Δg + (1-w)·Δh). A term that is flat over the fan cannot decide: Δh = 0 gives
+    α' = 0 (g alone), Δg = 0 gives α' = 1 (h alone), both zero give w.
     """
-    num, den = w * dg, w * dg + (1.0 - w) * dh
-    return float(num / den) if den > 0.0 else float(w)
+    if dh <= 0.0 and dg <= 0.0:
+        return float(w)
+    if dh <= 0.0:
+        return 0.0
+    if dg <= 0.0:
+        return 1.0
+    return float(w * dg / (w * dg + (1.0 - w) * dh))
 
 
 @dataclass(frozen=True)
@@ -117,8 +126,8 @@ class AdaptiveAlpha:
         lo, hi: the low and high α (in [0, 1], lo <= hi).
         gamma: the coverage exponent γ (> 0).
         decoy: apply the decoy clause.
-        decoy_radius_m: a sample this close to x̄* marks it as not the source; default the
-            mission's ε (``epsilon_m``).
+        decoy_radius_m: a sample this close to x̄* marks it as not the source; default half
+            the mission's ε (``epsilon_m``).
         norm: read the rule's value as the weight w of the spread-normalised objective.
         grid_size: nodes per axis of the coverage grid.
         epsilon_m: the mission's success radius ε.
@@ -149,7 +158,7 @@ class AdaptiveAlpha:
             raise ValueError(f"'auto_lo' must be <= 'auto_hi' (got {lo!r} > {hi!r})")
         if not (isinstance(gamma, int | float) and math.isfinite(gamma) and gamma > 0.0):
             raise ValueError(f"'auto_gamma' must be a finite number > 0 (got {gamma!r})")
-        radius = epsilon_m if decoy_radius_m is None else decoy_radius_m
+        radius = 0.5 * epsilon_m if decoy_radius_m is None else decoy_radius_m
         if not (isinstance(radius, int | float) and math.isfinite(radius) and radius >= 0.0):
             raise ValueError(f"'auto_decoy_radius_m' must be a number >= 0 (got {radius!r})")
         if not (isinstance(grid_size, int) and grid_size >= 2):

@@ -22,24 +22,25 @@ S1, S4 = math.sqrt(65.0), math.sqrt(20.0)
 BIG = ((-24.0, 24.0), (-24.0, 24.0))
 CASE1_PEAK = ((15.0, -18.0), 1.0, S1)
 
-# case: (bounds, start, spread_deg, peaks, t_max, alpha) from the design's table.
+# case: (bounds, start, spread_deg, peaks, t_max, alpha) from the design's table; every case's
+# alpha is the adaptive "auto" since issue 12, and case 3's bumps moved beside the way then.
 TABLE = {
-    "case1": (BIG, (0.0, 0.0), 360.0, [CASE1_PEAK], 500.0, 0.4),
+    "case1": (BIG, (0.0, 0.0), 360.0, [CASE1_PEAK], 500.0, "auto"),
     "case2": (
         ((0.0, 2.4), (0.0, 2.4)),
         (0.0, 0.0),
         90.0,
         [((1.9, 2.3), 1.0, math.sqrt(1.5)), ((1.5, 0.5), 0.5, 0.5)],
         100.0,
-        0.4,
+        "auto",
     ),
     "case3": (
         BIG,
         (0.0, 0.0),
         360.0,
-        [CASE1_PEAK] + [(c, 0.4, S4) for c in [(-16.0, 14.0), (18.0, 16.0), (-12.0, -20.0)]],
+        [CASE1_PEAK] + [(c, 0.4, S4) for c in [(8.0, -1.0), (-1.0, -10.0), (-16.0, 14.0)]],
         500.0,
-        0.4,
+        "auto",
     ),
     "case4": (
         BIG,
@@ -58,7 +59,7 @@ TABLE = {
             ]
         ],
         700.0,
-        0.1,
+        "auto",
     ),
 }
 
@@ -95,6 +96,22 @@ def test_common_settings(name: str) -> None:
     assert s.policy.name == "bayes-swarm" and s.policy.params["n_max"] == 400
     assert s.faults == {} and s.seed == 0
     assert s.robots.count == (3 if name == "smoke" else 5)
+
+
+def test_case3_meets_its_bumps_on_the_way() -> None:
+    # Rebuilt (issue 12): two of its local maxima lie beside the straight way to the source, at
+    # 8-11 m from the start, so a policy that exploits early meets them.
+    from scenarios import GaussianMixtureField
+
+    s = load_scenario("case3")
+    field = GaussianMixtureField.from_scenario(s)
+    (src, value), *others = field.local_maxima()
+    assert math.hypot(src[0] - 15.0, src[1] + 18.0) < 0.02 and value > 1.0
+    near = [loc for loc, _ in others if math.hypot(*loc) < 11.5]
+    assert len(others) == 3 and len(near) == 2
+    way = (15.0 / math.hypot(15.0, 18.0), -18.0 / math.hypot(15.0, 18.0))
+    for loc in near:
+        assert abs(loc[0] * way[1] - loc[1] * way[0]) < 7.0  # within 7 m of the straight way
 
 
 def test_smoke_is_small_and_fast() -> None:

@@ -1,14 +1,17 @@
 """Record the golden missions that tests/test_golden.py replays.
 
-Cases 1-4 at their default settings, 5 robots, seeds 0-2, run through the ``swarm`` CLI both in
-one process and with ``--processes 2``; the two placements must agree, and one copy of each
-mission's comparable result, leg trace and message log is kept here. Run from the repository
-root with the package installed::
+Cases 1-4 at the alphas that were their defaults when they were first recorded (0.4 for cases
+1-3, 0.1 for case 4; since issue 12 the default is the adaptive ``auto``, so the alpha is given
+explicitly), 5 robots, seeds 0-2, run through the ``swarm`` CLI both in one process and with
+``--processes 2``; the two placements must agree, and one copy of each mission's comparable
+result, leg trace and message log is kept here. Run from the repository root with the package
+installed, optionally naming the cases to record again::
 
-    python tests/data/golden/record.py
+    python tests/data/golden/record.py [case3 ...]
 
 Recorded on 2026-12-16 from commit 9dde921 (before the structure refactor of issue 9), so that
-the refactor can be shown not to change a single seeded result.
+the refactor can be shown not to change a single seeded result. Case 3 was recorded again for
+issue 12, which rebuilt its field (its decoys now lie beside the way to the source).
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 CASES = ("case1", "case2", "case3", "case4")
 SEEDS = (0, 1, 2)
+ALPHAS = {"case1": "0.4", "case2": "0.4", "case3": "0.4", "case4": "0.1"}
+"""The alpha each case is replayed at: its default before the adaptive alpha (issue 12)."""
 # Fields that legitimately differ between runs or placements.
 VOLATILE = {
     "wall_time_s",
@@ -37,6 +42,7 @@ VOLATILE = {
 
 def run(case: str, seed: int, processes: int, out: Path) -> dict:
     cmd = [sys.executable, "-m", "swarm.cli", "run", case, "--seed", str(seed), "--quiet"]
+    cmd += ["--alpha", ALPHAS[case]]
     cmd += ["--processes", str(processes), "--out", str(out), "--json"]
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return json.loads(done.stdout)
@@ -46,9 +52,12 @@ def comparable(result: dict) -> dict:
     return {k: v for k, v in result.items() if k not in VOLATILE}
 
 
-def main() -> None:
+def main(cases: list[str]) -> None:
+    unknown = sorted(set(cases) - set(CASES))
+    if unknown:
+        raise SystemExit(f"unknown case {unknown[0]!r} (expected some of {', '.join(CASES)})")
     with tempfile.TemporaryDirectory() as tmp:
-        for case in CASES:
+        for case in cases or CASES:
             for seed in SEEDS:
                 name = f"{case}-seed{seed}"
                 runs = {}
@@ -70,4 +79,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])
