@@ -106,7 +106,7 @@ class PolicyInfo:
         return " ".join([self.label, *shown])
 
 
-_SYMBOLS = {"alpha": "α"}
+_SYMBOLS = {"alpha": "α", "lane_spacing_m": "lanes"}
 
 POLICIES: dict[str, PolicyInfo] = {}
 """The registry, by name."""
@@ -138,6 +138,7 @@ for _info in (
         ExhaustivePolicy,
         "exhaustive",
         order=10,
+        label_params=("lane_spacing_m",),
         description="boustrophedon sweep of each robot's share of the arena",
     ),
     PolicyInfo(

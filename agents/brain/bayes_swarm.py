@@ -26,12 +26,14 @@ def arena_gp(
     min_points_for_mle: int = 30,
     refit_every: int = 1,
     prior_length_scale_m: float | None = None,
+    noise_var_min: float = 1e-6,
 ) -> GaussianProcess:
     """The knowledge model's GP with priors and bounds set from the arena and the sampling.
 
     Prior length-scale a quarter of the arena's shorter side (used until ``min_points_for_mle``
     points exist); length-scale bounds from two sample spacings to twice the arena diagonal;
-    normalised signal variance 1e-2..1e2; noise variance 1e-6..1.
+    normalised signal variance 1e-2..1e2; noise variance ``noise_var_min``..1 (normalised
+    units: 1e-4 is MATLAB fitrgp's floor σ_n >= 1e-2·std(y)).
     """
     spacing = motion.speed_mps / motion.sample_rate_hz
     size = arena.size
@@ -41,10 +43,10 @@ def arena_gp(
     return GaussianProcess(
         length_scale=ell0,
         signal_var=1.0,
-        noise_var=1e-4,
+        noise_var=max(1e-4, noise_var_min),
         length_scale_bounds=(ell_lo, max(2.0 * diag, ell0)),
         signal_var_bounds=(1e-2, 1e2),
-        noise_var_bounds=(1e-6, 1.0),
+        noise_var_bounds=(noise_var_min, 1.0),
         min_points_for_mle=min_points_for_mle,
         refit_every=refit_every,
     )
@@ -78,6 +80,9 @@ class BayesSwarmPolicy:
             N robots there are ~10·(N-1) of them, so above ~40 robots they outnumber the n_max
             observations and dominate a decision's cost; a cap trades exactness of g for speed
             (not used in the studies).
+        noise_var_min: lower bound of the fitted noise variance σ_n² (normalised y). The
+            noise-free fields drive σ_n² to it; 1e-6 (the default) keeps K_y factorisable,
+            1e-4 is MATLAB fitrgp's floor (σ_n >= 1e-2·std(y)), measured in docs/results.md.
 
     Raises:
         ValueError: a parameter is out of range.
@@ -110,6 +115,7 @@ class BayesSwarmPolicy:
         auto_decoy: bool = True,
         auto_decoy_radius_m: float | None = None,
         auto_norm: bool = False,
+        noise_var_min: float = 1e-6,
     ) -> None:
         auto = alpha == "auto"
         if not auto and not (
@@ -125,6 +131,8 @@ class BayesSwarmPolicy:
             )
         if pseudo_max is not None and not (isinstance(pseudo_max, int) and pseudo_max >= 1):
             raise ValueError(f"'pseudo_max' must be an int >= 1 or None (got {pseudo_max!r})")
+        if not (isinstance(noise_var_min, int | float) and 0.0 < noise_var_min <= 1.0):
+            raise ValueError(f"'noise_var_min' must be a number in (0, 1] (got {noise_var_min!r})")
         if not (motion.speed_mps > 0 and motion.sample_rate_hz > 0):
             raise ValueError(f"speed and sample rate must be > 0 (got {motion!r})")
         self.arena = arena
@@ -158,6 +166,7 @@ class BayesSwarmPolicy:
             min_points_for_mle=min_points_for_mle,
             refit_every=refit_every,
             prior_length_scale_m=prior_length_scale_m,
+            noise_var_min=float(noise_var_min),
         )
         self.x_star_: np.ndarray | None = None
 

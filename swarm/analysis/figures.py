@@ -10,7 +10,13 @@ varying columns) and draws each into ``DIR/figures/``:
 - ``comparison.png`` and ``comparison_speedup.png`` (Study 3): success rate and completion time per
   policy per case (log scale), and the speed-up against exhaustive search;
 - ``observability_range.png``, ``observability_loss.png``: success and completion time against
-  radio range and message loss.
+  radio range and message loss;
+- ``families.png`` (generated fields): success rate and completion time over the straight-line
+  bound per policy and family;
+- ``noise.png``: success rate and time over bound against measurement noise;
+- ``variants.png``: the same per policy setting (e.g. the GP noise floor).
+
+Bayes-Swarm's adaptive α (``alpha = "auto"``) is drawn as a dashed line across the α axis.
 
 Completion time of a mission that did not find the source is taken as its time limit (right-
 censored), so medians and quartiles stay defined and never flatter a policy; the figures say so.
@@ -34,12 +40,15 @@ from swarm.sweep.table import load_results, read_meta
 
 __all__ = [
     "DRAWERS",
+    "alpha_key",
     "detect_studies",
+    "family",
     "fault_value",
     "plot_dir",
     "policy_label",
     "policy_order",
     "quartiles",
+    "time_over_bound",
     "time_to_find",
 ]
 
@@ -53,6 +62,31 @@ def time_to_find(row: Row) -> float:
     if row.get("success"):
         return float(row["completion_time_s"])
     return float(row["t_max_s"])
+
+
+def time_over_bound(row: Row) -> float | None:
+    """Completion time (not found: the time limit) over the straight-line bound
+    (|source - start| - ε)/V, the physical limit; None when the row has no bound."""
+    bound = row.get("bound_s")
+    if not bound:
+        return None
+    return time_to_find(row) / float(bound)
+
+
+def alpha_key(alpha: Any) -> tuple[int, float]:
+    """Sort key of alphas: numbers ascending, then ``"auto"``, then None."""
+    if isinstance(alpha, int | float) and not isinstance(alpha, bool):
+        return (0, float(alpha))
+    return (1, 0.0) if alpha == "auto" else (2, 0.0)
+
+
+def family(scenario: str) -> str:
+    """A generated field's family (``gen-large-7`` -> ``large``, ``gen-small-3-a12`` ->
+    ``small 12 m``); any other scenario's own name."""
+    parts = str(scenario).split("-")
+    if parts[0] != "gen" or len(parts) < 3:
+        return str(scenario)
+    return parts[1] + (f" {parts[3][1:]} m" if len(parts) > 3 and parts[3][:1] == "a" else "")
 
 
 def quartiles(values: Iterable[float]) -> tuple[float, float, float]:
@@ -86,7 +120,9 @@ def policy_label(row: Row) -> str:
     info = POLICIES.get(str(row["policy"]))
     if info is None:  # a policy not installed here: its name
         return str(row["policy"])
-    shown = {p: row.get(p) for p in info.label_params}
+    # a result column (alpha), else the run's own parameters (exhaustive's lane_spacing_m)
+    given = row.get("spec_params") or {}
+    shown = {p: row[p] if p in row else given.get(p) for p in info.label_params}
     return info.run_label(shown).replace(info.label, info.name, 1)
 
 
@@ -171,17 +207,29 @@ def _seeds_note(rows: Sequence[Row]) -> str:
 
 
 def draw_alpha(rows: Sequence[Row], out_dir: Path) -> list[Path]:
-    """Completion time and mapping RMSE against alpha, one line per swarm size, per scenario."""
+    """Completion time and mapping RMSE against alpha, one line per swarm size, per scenario;
+    the adaptive α (``auto``) as a dashed line of the same colour."""
     paths = []
     bs = [r for r in _ok(rows) if r["policy"] == "bayes-swarm"]
     for scenario, srows in sorted(_group(bs, lambda r: r["scenario"]).items()):
         fig = Figure(figsize=(10, 4), layout="constrained")
         ax_t, ax_e = fig.subplots(1, 2)
         for n, nrows in sorted(_group(srows, lambda r: r["robots"]).items()):
-            by_a = sorted(_group(nrows, lambda r: r["alpha"]).items())
+            groups = _group(nrows, lambda r: r["alpha"])
+            by_a = sorted(
+                ((a, g) for a, g in groups.items() if alpha_key(a)[0] == 0),
+                key=lambda item: item[0],
+            )
             xs = [a for a, _ in by_a]
-            _band(ax_t, xs, [[time_to_find(r) for r in g] for _, g in by_a], f"{n} robots")
-            _band(ax_e, xs, [[r["mapping_rmse"] for r in g] for _, g in by_a], f"{n} robots")
+            auto = groups.get("auto", [])
+            for ax, fn in ((ax_t, time_to_find), (ax_e, lambda r: r["mapping_rmse"])):
+                if xs:
+                    _band(ax, xs, [[fn(r) for r in g] for _, g in by_a], f"{n} robots")
+                if auto:
+                    color = ax.lines[-1].get_color() if xs else None
+                    med = quartiles(fn(r) for r in auto)[0]
+                    ax.axhline(med, color=color, linestyle="--", linewidth=1,
+                               label=f"{n} robots, α=auto")  # fmt: skip
         t_max = max(r["t_max_s"] for r in srows)
         ax_t.axhline(t_max, color="0.5", linestyle=":", linewidth=1, label=f"t_max {t_max:g} s")
         ax_t.set(xlabel="α (exploitation weight)", ylabel="completion time (s)")
@@ -348,11 +396,86 @@ def draw_observability(rows: Sequence[Row], out_dir: Path) -> list[Path]:
     return paths
 
 
+# -- generated fields, noise, variants -------------------------------------------------------
+
+
+def _setting_label(r: Row) -> str:
+    """The policy's label plus its other given parameters (``bayes-swarm α=auto
+    noise_var_min=0.0001``)."""
+    extra = {k: v for k, v in (r.get("spec_params") or {}).items() if k != "lane_spacing_m"}
+    return " ".join([policy_label(r), *(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                                        for k, v in sorted(extra.items()))])  # fmt: skip
+
+
+def _bars(rows: Sequence[Row], group: Callable[[Row], Any], title: str, path: Path) -> Path:
+    """Success rate and time over bound (median, quartile bars) per label and group."""
+    ok = [r for r in _ok(rows) if time_over_bound(r) is not None]
+    groups = sorted({group(r) for r in ok}, key=str)
+    labels = sorted({_setting_label(r) for r in ok},
+                    key=lambda s: (policy_order(s.split(" ", 1)[0]), s))  # fmt: skip
+    cell = _group(ok, lambda r: (group(r), _setting_label(r)))
+    width = 0.8 / max(1, len(labels))
+    x = np.arange(len(groups))
+    fig = Figure(figsize=(10, 7), layout="constrained")
+    ax_s, ax_t = fig.subplots(2, 1, sharex=True)
+    for k, label in enumerate(labels):
+        pos = x - 0.4 + width * (k + 0.5)
+        succ = [np.mean([bool(r["success"]) for r in cell.get((g, label), [])] or [np.nan])
+                for g in groups]  # fmt: skip
+        stats = np.array([quartiles(time_over_bound(r) for r in cell.get((g, label), []))
+                          for g in groups])  # fmt: skip
+        ax_s.bar(pos, succ, width, label=label, color=f"C{k % 10}")
+        err = np.vstack([stats[:, 0] - stats[:, 1], stats[:, 2] - stats[:, 0]])
+        ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, color=f"C{k % 10}")
+    ax_s.set(ylabel="success rate", ylim=(0, 1.05))
+    ax_t.axhline(1.0, color="0.3", linewidth=0.8)
+    ax_t.set(ylabel="completion time / straight-line bound")
+    ax_t.set_title(f"median, bars: quartiles ({CENSORED})", fontsize=9)
+    ax_t.set_xticks(x, [str(g) for g in groups])
+    for ax in (ax_s, ax_t):
+        ax.grid(alpha=0.3, axis="y")
+    fig.legend(*ax_s.get_legend_handles_labels(), loc="outside lower center", fontsize=8,
+               ncols=min(len(labels), 4))  # fmt: skip
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def draw_families(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Generated fields: success and time over bound per policy, per family and swarm size."""
+    ok = _ok(rows)
+    if not ok:
+        return []
+    title = "Generated fields: Bayes-Swarm's α per family"
+    return [_bars(ok, lambda r: f"{family(r['scenario'])}, {r['robots']} robots", title,
+                  out_dir / "families.png")]  # fmt: skip
+
+
+def draw_noise(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Success and time over bound per policy against measurement noise, per scenario family."""
+    ok = _ok(rows)
+    if not ok:
+        return []
+    return [_bars(ok, lambda r: f"{family(r['scenario'])}, noise {r.get('noise_std') or 0:g}",
+                  "Measurement noise", out_dir / "noise.png")]  # fmt: skip
+
+
+def draw_variants(rows: Sequence[Row], out_dir: Path) -> list[Path]:
+    """Success and time over bound per policy setting (its parameters), per scenario family."""
+    ok = _ok(rows)
+    if not ok:
+        return []
+    return [_bars(ok, lambda r: family(r["scenario"]), "Policy settings",
+                  out_dir / "variants.png")]  # fmt: skip
+
+
 DRAWERS: dict[str, Callable[[Sequence[Row], Path], list[Path]]] = {
     "alpha": draw_alpha,
     "scalability": draw_scalability,
     "comparison": draw_comparison,
     "observability": draw_observability,
+    "families": draw_families,
+    "noise": draw_noise,
+    "variants": draw_variants,
 }
 
 

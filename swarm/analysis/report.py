@@ -1,11 +1,15 @@
 """``swarm report``: the markdown results report (``docs/results.md``) from sweep directories.
 
-For each sweep directory the report redraws its figures (:func:`swarm.figures.plot_dir`), copies
-them next to the report (``figures/<sweep>_<name>.png``) and writes the tables of its study:
-success rates, median and quartiles of completion time (not found = counted at t_max), the speed-up
-against exhaustive search, the paper's Table 3 numbers side by side, and the measured wall times
-of the sweep sessions. The discussion paragraphs are fixed text in this module; the numbers in
-them come from the rows.
+The rows of every sweep directory of one study (``sweep.json``'s ``study``, else detected) are
+merged into that study's section; Study 1 and Study 2 also take the Bayes-Swarm rows of
+comparison sweeps that extend their own grids (the same scenario and policy label at another
+swarm size or α), so no mission is run twice. Each section's figures are drawn from its merged
+rows next to the report (``figures/<study>_<name>.png``). Tables: success rates, median and
+quartiles of completion time (not found = counted at t_max), completion time over the
+straight-line bound (|source - start| - ε)/V, the speed-up against exhaustive search, the paper's
+Table 3 numbers side by side, the acceptance checks of the adaptive α (issue 12), and the
+measured wall times of the sweep sessions. The discussion paragraphs are fixed text in this
+module; the numbers in the tables come from the rows.
 """
 
 from __future__ import annotations
@@ -13,20 +17,25 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import tempfile
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from swarm.analysis.figures import (
+    DRAWERS,
     _group,
     _label_order,
     _ok,
+    _setting_label,
+    alpha_key,
     detect_studies,
+    family,
     fault_value,
-    plot_dir,
     policy_label,
     quartiles,
+    time_over_bound,
     time_to_find,
 )
 from swarm.sweep.table import load_results, read_meta
@@ -97,6 +106,26 @@ def _success(rows: Sequence[Row]) -> str:
     return f"{sum(bool(r['success']) for r in rows)}/{len(rows)}"
 
 
+def _tob(rows: Sequence[Row]) -> str:
+    """Median [quartiles] of completion time over the straight-line bound (``≥``: censored)."""
+    med, q1, q3 = quartiles(time_over_bound(r) for r in rows)
+    if not math.isfinite(med):
+        return "—"
+    return f"{'≥ ' if _censored(rows) else ''}{med:.2f} [{q1:.2f}–{q3:.2f}]"
+
+
+def _median_time(rows: Sequence[Row]) -> float:
+    return quartiles(time_to_find(r) for r in rows)[0]
+
+
+FIXED_ALPHAS = (0.02, 0.05, 0.1, 0.2, 0.4)
+"""The fixed alphas the adaptive one is held against (issue 12's acceptance)."""
+AUTO_SLOWDOWN = 1.15
+"""Issue 12: auto's median completion time at most this × the best fixed alpha's."""
+AUTO_SUCCESS = 0.95
+"""Issue 12: auto's success rate over generated fields at least this."""
+
+
 def _default_alpha(scenario: str) -> float | None:
     from swarm.sweep.studies import default_alpha
 
@@ -135,23 +164,29 @@ def _comparison(rows: Sequence[Row]) -> list[str]:
     for c in cases:
         bs = {r["t_max_s"] for r in t_limits.get((c, True), [])}
         base = {r["t_max_s"] for r in t_limits.get((c, False), [])}
+        bounds = {round(r["bound_s"], 1) for r in ok if r["scenario"] == c and r.get("bound_s")}
         limits.append(
-            f"{c}: Bayes-Swarm {', '.join(_t(x) for x in sorted(bs)) or '—'} s, "
+            f"{c}: bound {', '.join(_t(x) for x in sorted(bounds)) or '—'} s, "
+            f"Bayes-Swarm {', '.join(_t(x) for x in sorted(bs)) or '—'} s, "
             f"baselines {', '.join(_t(x) for x in sorted(base)) or '—'} s"
         )
-    lines += ["Time limits: " + "; ".join(limits) + ".", ""]
+    lines += [
+        "Straight-line bound (|source − start| − ε)/V: the earliest any robot can reach the "
+        "source; time / bound is the completion time over it (median [quartiles]). Exhaustive "
+        "search sweeps lanes 2ε apart unless labelled `lanes=ε` (0.05 m). Time limits: "
+        + "; ".join(limits)
+        + ".",
+        "",
+    ]
     table = []
     checks = []
     for c in cases:
         exh = cell.get((c, "exhaustive"), [])
-        exh_med = quartiles(time_to_find(r) for r in exh)[0]
         default = _default_alpha(c)
         for label in labels:
             group = cell.get((c, label), [])
             if not group:
                 continue
-            med = quartiles(time_to_find(r) for r in group)[0]
-            speed = exh_med / med if exh and med > 0 else math.nan
             speed_text = "1.0×" if label == "exhaustive" else _speedup(exh, group)
             policy = group[0]["policy"]
             alpha = group[0]["alpha"]
@@ -173,20 +208,22 @@ def _comparison(rows: Sequence[Row]) -> list[str]:
                     name,
                     _success(group),
                     _med_iqr(group),
+                    _tob(group),
                     speed_text,
                     "" if paper is None else _t(paper[0]) if paper[0] else "—",
                     "" if paper is None else paper[1],
                     paper_speed,
                 ]
             )
-            if policy == "bayes-swarm" and default is not None and alpha == default and exh:
-                checks.append((c, group, exh, speed))
+            if policy == "bayes-swarm" and default is not None and alpha == default:
+                checks.append((c, group))
     lines += _table(
         [
             "case",
             "policy",
             "success",
             "completion time (s)",
+            "time / bound",
             "speed-up vs exhaustive",
             "paper time (s)",
             "paper success",
@@ -195,17 +232,48 @@ def _comparison(rows: Sequence[Row]) -> list[str]:
         table,
     )
     if checks:
-        lines += ["", "**Acceptance: Bayes-Swarm at the default alpha at least 5× faster than "
-                  "exhaustive search (medians).**", ""]  # fmt: skip
-        for c, group, exh, speed in checks:
-            ok = speed >= 5 and not _censored(group)
-            verdict = "yes" if ok else "**no**"
-            lines.append(
-                f"- {c}: {_med_iqr(group)} s against {_med_iqr(exh)} s, "
-                f"{_speedup(exh, group)} — {verdict}"
-                + ("" if ok else " (see the discussion below)")
-            )
+        lines += [
+            "",
+            "**Completion time over the straight-line bound, Bayes-Swarm at its default α** "
+            '(the paper\'s "≥ 5× faster than exhaustive search" is retired: it tests the lane '
+            "layout, not the algorithm — halving the lane spacing doubles the exhaustive time):",
+            "",
+        ]
+        lines += [f"- {c}: {_tob(group)} (completion {_med_iqr(group)} s)" for c, group in checks]
+    lines += _auto_acceptance(cell, cases)
     return lines
+
+
+def _auto_acceptance(cell: dict[Any, list[Row]], cases: Sequence[str]) -> list[str]:
+    """Issue 12: with no α given (auto), every seed finds the source and the median completion
+    time is at most 1.15× that of the best fixed α of :data:`FIXED_ALPHAS` for that case."""
+    out = []
+    for c in cases:
+        auto = cell.get((c, "bayes-swarm α=auto"), [])
+        fixed = {a: cell.get((c, f"bayes-swarm α={a:g}"), []) for a in FIXED_ALPHAS}
+        fixed = {a: g for a, g in fixed.items() if g}
+        if not auto or not fixed:
+            continue
+        best = min(fixed, key=lambda a: (_median_time(fixed[a]), -sum(r["success"] for r in
+                                                                      fixed[a])))  # fmt: skip
+        ratio = _median_time(auto) / _median_time(fixed[best])
+        all_found = all(r["success"] for r in auto)
+        ok = all_found and ratio <= AUTO_SLOWDOWN
+        out.append(
+            f"- {c}: auto {_success(auto)}, {_med_iqr(auto)} s; best fixed α = {best:g} "
+            f"({_success(fixed[best])}, {_med_iqr(fixed[best])} s); ratio {ratio:.2f} — "
+            + ("yes" if ok else "**no**")
+        )
+    if not out:
+        return []
+    return [
+        "",
+        f"**Acceptance (issue 12): with no α given (auto), every seed finds the source and the "
+        f"median completion time is at most {AUTO_SLOWDOWN:g}× that of the best fixed α "
+        f"({', '.join(f'{a:g}' for a in FIXED_ALPHAS)}) for the case.**",
+        "",
+        *out,
+    ]
 
 
 def _alpha(rows: Sequence[Row]) -> list[str]:
@@ -219,10 +287,10 @@ def _alpha(rows: Sequence[Row]) -> list[str]:
     for scenario, srows in sorted(_group(bs, lambda r: r["scenario"]).items()):
         sizes = sorted({r["robots"] for r in srows})
         cells = _group(srows, lambda r: (r["alpha"], r["robots"]))
-        alphas = sorted({r["alpha"] for r in srows})
+        alphas = sorted({r["alpha"] for r in srows}, key=alpha_key)
         body = []
         for a in alphas:
-            row = [f"{a:g}"]
+            row = [a if isinstance(a, str) else f"{a:g}"]
             for n in sizes:
                 g = cells.get((a, n), [])
                 med = quartiles(time_to_find(r) for r in g)[0]
@@ -232,9 +300,12 @@ def _alpha(rows: Sequence[Row]) -> list[str]:
         lines += _table(["α"] + [f"{n} robots" for n in sizes], body)
         lines.append("")
         reliable = []
+        numbers = [a for a in alphas if not isinstance(a, str)]
         for n in sizes:
-            good = [a for a in alphas if _all_found(cells.get((a, n), []))]
-            reliable.append(f"{n} robots: {_alpha_set(good, alphas)}")
+            good = [a for a in numbers if _all_found(cells.get((a, n), []))]
+            auto = cells.get(("auto", n), [])
+            note = f" (auto: {_success(auto)})" if auto else ""
+            reliable.append(f"{n} robots: {_alpha_set(good, numbers)}{note}")
         lines += [f"Every seed found the source for α in — {'; '.join(reliable)}.", ""]
         if scenario in PAPER_ALPHA:
             lines += [f"Paper: {PAPER_ALPHA[scenario]}", ""]
@@ -407,13 +478,134 @@ def _observability(rows: Sequence[Row]) -> list[str]:
     return lines
 
 
+def _families(rows: Sequence[Row]) -> list[str]:
+    """Generated fields: success and time over bound per family, swarm size and policy, with
+    issue 12's acceptance (auto's success >= 95 % and >= every fixed α's on the same fields)."""
+    ok = [r for r in _ok(rows) if r.get("bound_s")]
+    lines = ["## Generated fields: one α for every field", ""]
+    lines += [
+        "Fields from `scenarios/generate.py` (one source, 2-5 decoys, one of them on the way; "
+        "start at the centre or a corner; t_max = 3 × the straight-line bound), loaded by name "
+        "(`gen:FAMILY:SEED`), one mission per field (mission seed 0), so the spread is over "
+        "fields. Time / bound: completion time (not found: t_max) over the straight-line bound; "
+        "median [quartiles]. These seeds were never used while the adaptive α was developed "
+        "(development used seeds 100-109, `docs/studies/alpha-dev*.toml`).",
+        "",
+    ]
+    body, checks = [], []
+    for (fam, n), grows in sorted(
+        _group(ok, lambda r: (family(r["scenario"]), r["robots"])).items()
+    ):
+        by_label = _group(grows, policy_label)
+        labels = sorted(by_label, key=lambda s: (s != "bayes-swarm α=auto", s))
+        for label in labels:
+            g = by_label[label]
+            rate = sum(r["success"] for r in g) / len(g)
+            body.append([fam, str(n), label, str(len({r["scenario"] for r in g})),
+                         f"{_success(g)} ({rate:.0%})", _tob(g), _med_iqr(g)])  # fmt: skip
+        auto = by_label.get("bayes-swarm α=auto")
+        if auto:
+            fields = {r["scenario"] for r in auto}
+            rate = sum(r["success"] for r in auto) / len(auto)
+            worse = []
+            for label, g in by_label.items():
+                same = [r for r in g if r["scenario"] in fields]
+                if label != "bayes-swarm α=auto" and same:
+                    other = sum(r["success"] for r in same) / len(same)
+                    if other > rate:
+                        worse.append(f"{label} {other:.0%}")
+            good = rate >= AUTO_SUCCESS and not worse
+            checks.append(
+                f"- {fam}, {n} robots: auto {_success(auto)} ({rate:.0%})"
+                + (f"; below: {', '.join(worse)}" if worse else "; no fixed α does better")
+                + f" — {'yes' if good else '**no**'}"
+            )
+    lines += _table(
+        ["family", "robots", "policy", "fields", "success", "time / bound",
+         "completion time (s)"],
+        body,
+    )  # fmt: skip
+    if checks:
+        lines += [
+            "",
+            f"**Acceptance (issue 12): auto's success ≥ {AUTO_SUCCESS:.0%} and ≥ every fixed α's "
+            "success over the same fields.**",
+            "",
+            *checks,
+        ]
+    return lines
+
+
+def _noise(rows: Sequence[Row]) -> list[str]:
+    """Measurement noise as a study factor: success and time over bound per noise level."""
+    ok = [r for r in _ok(rows) if r.get("bound_s")]
+    lines = ["## Measurement noise", ""]
+    lines += [
+        "`field.noise_std` overridden per run (a sweep grid's `noise_std`); readings are the "
+        "field plus Gaussian noise of that std (the source's amplitude is 1). Generated "
+        "families pool their fields, the cases their seeds.",
+        "",
+    ]
+    body = []
+    for (fam, n, noise, label), g in sorted(
+        _group(
+            ok,
+            lambda r: (family(r["scenario"]), r["robots"], r.get("noise_std") or 0.0,
+                       _setting_label(r)),
+        ).items(),
+        key=lambda item: (item[0][0], item[0][1], item[0][2], item[0][3] != "bayes-swarm α=auto",
+                          item[0][3]),
+    ):  # fmt: skip
+        body.append([fam, str(n), f"{noise:g}", label, _success(g), _tob(g), _med_iqr(g)])
+    lines += _table(
+        ["scenario", "robots", "noise std", "policy", "success", "time / bound",
+         "completion time (s)"],
+        body,
+    )  # fmt: skip
+    return lines
+
+
+def _variants(rows: Sequence[Row]) -> list[str]:
+    """Policy settings side by side (e.g. the GP noise floor ``noise_var_min``), paired seeds."""
+    ok = [r for r in _ok(rows) if r.get("bound_s")]
+    lines = ["## The GP noise floor", ""]
+    lines += [
+        "Bayes-Swarm's `noise_var_min`: the lower bound of the fitted noise variance σ_n² in "
+        "normalised units. 1e-6 is the default; 1e-4 is MATLAB fitrgp's floor "
+        "(σ_n ≥ 1e-2·std(y)), which the paper's equations follow. Same seeds and fields for "
+        "both (paired).",
+        "",
+    ]
+    body = []
+    for (fam, n, noise, label), g in sorted(
+        _group(
+            ok,
+            lambda r: (family(r["scenario"]), r["robots"], r.get("noise_std") or 0.0,
+                       _setting_label(r)),
+        ).items()
+    ):  # fmt: skip
+        body.append([fam, str(n), f"{noise:g}", label, _success(g), _tob(g), _med_iqr(g)])
+    lines += _table(
+        ["scenario", "robots", "noise std", "policy and setting", "success", "time / bound",
+         "completion time (s)"],
+        body,
+    )  # fmt: skip
+    return lines
+
+
 SECTIONS = {
     "comparison": _comparison,
     "alpha": _alpha,
     "scalability": _scalability,
+    "families": _families,
+    "noise": _noise,
+    "variants": _variants,
     "observability": _observability,
 }
-ORDER = ["comparison", "alpha", "scalability", "observability"]
+ORDER = ["comparison", "alpha", "scalability", "families", "noise", "variants", "observability"]
+COMPLEMENTED = ("alpha", "scalability")
+"""Studies whose sections also take the Bayes-Swarm rows of comparison sweeps that extend their
+grids (same scenario and label at another swarm size or α)."""
 
 DISCUSSION = """## Discussion: where our numbers differ from the paper's, and why
 
@@ -554,30 +746,55 @@ def build_report(dirs: Sequence[Path], figure_dir: Path, figure_prefix: str = "f
             if sess.get("note"):
                 lines += ["", f"Note on {meta.get('name', d.name)}: {sess['note']}."]
     lines.append("")
-    sections: dict[str, list[tuple[Path, list[Row], list[Path]]]] = {}
-    for d, meta, rows in zip(dirs, metas, all_rows, strict=True):
-        figures = plot_dir(d)
-        copied = []
-        for f in figures:
-            target = figure_dir / f"{meta.get('name', d.name)}_{f.name}"
-            shutil.copyfile(f, target)
-            copied.append(target)
-        for study in detect_studies(rows, meta):
-            sections.setdefault(study, []).append((d, rows, copied))
-    for study in ORDER:
-        for _d, rows, figures in sections.get(study, []):
-            lines += SECTIONS[study](rows)
+    for study, rows in merged_studies(metas, all_rows).items():
+        lines += SECTIONS[study](rows)
+        lines.append("")
+        failed = [r for r in rows if r.get("status") != "ok"]
+        if failed:
+            lines += [f"Failed rows, left out of the tables and figures ({len(failed)}):", ""]
+            lines += [f"- `{r['run_key']}`: {r['error']}" for r in failed]
             lines.append("")
-            failed = [r for r in rows if r.get("status") != "ok"]
-            if failed:
-                lines += [f"Failed rows, left out of the tables and figures ({len(failed)}):", ""]
-                lines += [f"- `{r['run_key']}`: {r['error']}" for r in failed]
-                lines.append("")
-            for f in figures:
-                lines.append(f"![{f.stem}]({figure_prefix}/{f.name})")
-            lines.append("")
+        with tempfile.TemporaryDirectory() as tmp:
+            for f in DRAWERS[study](rows, Path(tmp)):
+                target = figure_dir / f"{study}_{f.name}"
+                shutil.copyfile(f, target)
+                lines.append(f"![{target.stem}]({figure_prefix}/{target.name})")
+        lines.append("")
     lines.append(DISCUSSION)
     return "\n".join(lines).rstrip() + "\n"
+
+
+def merged_studies(metas: Sequence[dict[str, Any]], all_rows: Sequence[list[Row]]) -> dict:
+    """``{study: rows}`` in :data:`ORDER`: the rows of every directory of a study, plus (for
+    :data:`COMPLEMENTED` studies) the Bayes-Swarm rows of comparison directories that extend
+    them — for Study 1 the same scenario, for Study 2 the same scenario and label — each run key
+    once."""
+    own: dict[str, list[Row]] = {}
+    for meta, rows in zip(metas, all_rows, strict=True):
+        for study in detect_studies(rows, meta):
+            own.setdefault(study, []).extend(rows)
+    out: dict[str, list[Row]] = {}
+    for study in ORDER:
+        rows = list(own.get(study, []))
+        if not rows:
+            continue
+        if study in COMPLEMENTED:
+            seen = {r["run_key"] for r in rows}
+            mine = _ok(rows)
+            scenarios = {r["scenario"] for r in mine}
+            labels = {(r["scenario"], policy_label(r)) for r in mine}
+            for r in _ok(own.get("comparison", [])):
+                if r["policy"] != "bayes-swarm" or r["run_key"] in seen:
+                    continue
+                if (
+                    (r["scenario"] in scenarios)
+                    if study == "alpha"
+                    else ((r["scenario"], policy_label(r)) in labels)
+                ):
+                    rows.append(r)
+                    seen.add(r["run_key"])
+        out[study] = rows
+    return out
 
 
 def write_report(dirs: Sequence[Path], output: Path) -> list[Path]:
