@@ -58,7 +58,7 @@ RULES = ("role", "coverage", "const")
 """The α rules :class:`AdaptiveAlpha` knows (``const``: ``hi`` always; with the decoy clause)."""
 
 
-def coverage(gp: GaussianProcess, arena: Arena, grid_size: int = 16) -> float:
+def coverage(gp: GaussianProcess, arena: Arena, grid_size: int = 12) -> float:
     """C = 1 - mean σ²(x)/σ_f² over a ``grid_size``² grid of cell centres of the arena.
 
     σ² is the GP's latent posterior variance given its data (Eq. 4), σ_f² its prior variance, so
@@ -146,7 +146,7 @@ class AdaptiveAlpha:
         decoy: bool = True,
         decoy_radius_m: float | None = None,
         norm: bool = False,
-        grid_size: int = 16,
+        grid_size: int = 12,
         epsilon_m: float = 0.05,
     ) -> None:
         if rule not in RULES:

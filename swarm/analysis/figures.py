@@ -81,11 +81,15 @@ def alpha_key(alpha: Any) -> tuple[int, float]:
 
 
 def family(scenario: str) -> str:
-    """A generated field's family (``gen-large-7`` -> ``large``, ``gen-small-3-a12`` ->
-    ``small 12 m``); any other scenario's own name."""
-    parts = str(scenario).split("-")
+    """A generated field's family (``gen-large-7`` or ``gen:large:7`` -> ``large``;
+    ``gen-small-3-a12`` or ``gen:small:3:12`` -> ``small 12 m``); any other scenario's name."""
+    text = str(scenario)
+    if text.startswith("gen:"):
+        parts = text.split(":")
+        return parts[1] + (f" {parts[3]} m" if len(parts) > 3 else "")
+    parts = text.split("-")
     if parts[0] != "gen" or len(parts) < 3:
-        return str(scenario)
+        return text
     return parts[1] + (f" {parts[3][1:]} m" if len(parts) > 3 and parts[3][:1] == "a" else "")
 
 
@@ -146,7 +150,8 @@ def _group(rows: Iterable[Row], key: Callable[[Row], Any]) -> dict[Any, list[Row
 
 
 def _distinct(rows: Iterable[Row], col: str) -> list[Any]:
-    return sorted({r[col] for r in rows if r.get(col) is not None})
+    values = {r[col] for r in rows if r.get(col) is not None}
+    return sorted(values, key=alpha_key if col == "alpha" else None)
 
 
 def detect_studies(rows: Sequence[Row], meta: dict[str, Any] | None = None) -> list[str]:

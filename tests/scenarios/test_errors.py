@@ -243,7 +243,7 @@ def test_files_with_parameters_under_policy_keep_loading(smoke_text: str, write_
     )
     assert "[policy.params]" not in old
     s = load_scenario(write_file(old))
-    assert s.policy.params == {"alpha": 0.4, "n_max": 400} and s.policy.alpha == 0.4
+    assert s.policy.params == {"alpha": "auto", "n_max": 400} and s.policy.alpha == "auto"
 
 
 def test_a_parameter_given_twice_says_which_to_keep(smoke_text: str, write_file) -> None:

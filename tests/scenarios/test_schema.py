@@ -85,7 +85,7 @@ def test_overrides_apply_and_leave_the_original() -> None:
         7,
         50.0,
     )
-    assert base.robots.count == 5 and base.policy.alpha == 0.1
+    assert base.robots.count == 5 and base.policy.alpha == "auto"
     assert base.with_overrides() == base
     assert s.with_overrides(noise_std=0.01).field.noise_std == 0.01
 
@@ -93,7 +93,7 @@ def test_overrides_apply_and_leave_the_original() -> None:
 def test_overrides_merge_params_and_faults() -> None:
     base = load_scenario("smoke").with_overrides(params={"a": 1}, faults={"loss": 0.1})
     s = base.with_overrides(params={"b": "x"}, faults={"loss": 0.3, "range_m": 5.0})
-    assert s.policy.params == {"alpha": 0.4, "n_max": 400, "a": 1, "b": "x"}
+    assert s.policy.params == {"alpha": "auto", "n_max": 400, "a": 1, "b": "x"}
     assert s.faults == {"loss": 0.3, "range_m": 5.0}
 
 

@@ -20,7 +20,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def _fake_row(run: RunSpec, rng: np.random.Generator) -> dict[str, str]:
     """A plausible ok row for a run: success unless alpha is large on case4."""
     robots = run.robots or 5
-    alpha = 0.4 if run.alpha is None else run.alpha
+    alpha = "auto" if run.alpha is None else run.alpha
     t_max = run.t_max_s or 700.0
     success = bool(rng.random() < (0.3 if run.policy == "pso" else 0.9))
     t = float(rng.uniform(50, 400) * (30 if run.policy == "exhaustive" else 1))
@@ -39,6 +39,8 @@ def _fake_row(run: RunSpec, rng: np.random.Generator) -> dict[str, str]:
         "messages_received": 100,
         "messages_dropped": 10,
         "wall_time_s": 1.5,
+        "bound_s": 280.0 if run.scenario != "case2" else 29.3,
+        "noise_std": run.noise_std or 0.0,
     }
     row = spec_cells(run)
     row.update({k: cell(v) for k, v in result.items()}, status="ok")
@@ -65,8 +67,13 @@ EXPECTED = {
     "alpha": ["alpha_case2.png", "alpha_case4.png"],
     "scalability": ["scalability_case4.png"],
     "comparison": ["comparison.png", "comparison_speedup.png"],
+    "families": ["families.png"],
+    "noise": ["noise.png"],
+    "floor": ["variants.png"],
     "observability": ["observability_loss.png", "observability_range.png"],
 }
+DETECTED = ("alpha", "scalability", "comparison", "observability")
+"""The studies found from the columns alone (the others need sweep.json's study)."""
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
@@ -80,7 +87,7 @@ def test_plot_dir_writes_the_study_figures(tmp_path: Path, name: str) -> None:
         assert data.startswith(PNG) and 5_000 < len(data) < 400_000
 
 
-@pytest.mark.parametrize("name", sorted(EXPECTED))
+@pytest.mark.parametrize("name", sorted(DETECTED))
 def test_studies_are_detected_without_sweep_json(tmp_path: Path, name: str) -> None:
     rows = load_results(_fake_sweep(tmp_path, name))
     assert name in detect_studies(rows, None)
@@ -105,8 +112,9 @@ def test_report_has_tables_paper_numbers_and_figures(tmp_path: Path) -> None:
     assert "## Study 3: comparison against the baselines" in text
     assert "## Study 2: scalability" in text
     assert "22,174" in text and "9,163" in text and "373.2" in text and "0/5" in text
-    assert "bayes-swarm α=0.1 (default)" in text
-    assert "speed-up vs exhaustive" in text and "Acceptance" in text
+    assert "bayes-swarm α=auto (default)" in text and "bayes-swarm α=0.4" in text
+    assert "speed-up vs exhaustive" in text and "time / bound" in text
+    assert "Acceptance (issue 12)" in text and "best fixed α = " in text
     assert "`swarm sweep --study comparison --quick`" in text
     assert "| 2 | 12 |" in text  # jobs and the measured sweep wall time
     assert "`0123456789+`" in text  # the code that ran it (dirty tree)
@@ -114,7 +122,22 @@ def test_report_has_tables_paper_numbers_and_figures(tmp_path: Path) -> None:
         if line.startswith("![") and "](" in line:
             link = line.split("](", 1)[1].rstrip(")")
             assert (out.parent / link).is_file(), link
-    assert (out.parent / "figures" / "comparison-quick_comparison.png").is_file()
+    assert (out.parent / "figures" / "comparison_comparison.png").is_file()
+    assert (out.parent / "figures" / "scalability_scalability_case4.png").is_file()
+
+
+def test_report_sections_of_issue_12(tmp_path: Path) -> None:
+    dirs = [_fake_sweep(tmp_path, n) for n in ("families", "noise", "floor", "alpha")]
+    out = tmp_path / "results.md"
+    write_report(dirs, out)
+    text = out.read_text()
+    assert "## Generated fields: one α for every field" in text
+    assert "auto's success ≥ 95%" in text and "| small | 5 | bayes-swarm α=auto |" in text
+    assert "## Measurement noise" in text and "| case2 | 5 | 0.01 | bayes-swarm α=auto |" in text
+    assert "## The GP noise floor" in text and "noise_var_min=0.0001" in text
+    assert "| auto |" in text  # Study 1's auto row
+    for name in ("families_families.png", "noise_noise.png", "variants_variants.png"):
+        assert (tmp_path / "figures" / name).is_file(), name
 
 
 def test_scalability_trend_compares_smallest_and_largest_swarm_with_the_paper() -> None:

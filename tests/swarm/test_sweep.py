@@ -15,7 +15,7 @@ import pytest
 
 from swarm.cli import main
 from swarm.mission.result import MissionResult, package_version
-from swarm.sweep.execute import run_sweep
+from swarm.sweep.execute import mission_spec_for, run_sweep
 from swarm.sweep.grid import (
     Sweep,
     SweepError,
@@ -149,8 +149,12 @@ def test_expand_keeps_a_repeated_run_once() -> None:
 
 
 def test_grid_rejects_bad_values() -> None:
-    with pytest.raises(SweepError, match=r"alphas: alpha must be in \[0, 1\] \(got 2\)"):
+    with pytest.raises(SweepError, match=r"alphas: alpha must be in \[0, 1\] or 'auto' \(got 2\)"):
         Sweep.parse({"scenarios": ["case2"], "alphas": [2]})
+    with pytest.raises(SweepError, match=r"alphas: alpha must be a number in \[0, 1\] or 'auto'"):
+        Sweep.parse({"scenarios": ["case2"], "alphas": ["fast"]})
+    with pytest.raises(SweepError, match=r"noise_std: noise_std must be a finite number >= 0"):
+        Sweep.parse({"scenarios": ["case2"], "noise_std": [-0.1]})
     with pytest.raises(SweepError, match="unknown key 'alpah'"):
         Sweep.parse({"scenarios": ["case2"], "alpah": [0.1]})
 
@@ -179,16 +183,44 @@ def test_studies_expand(name: str) -> None:
     assert len({r.run_key for r in full}) == len(full)
 
 
-def test_comparison_study_has_every_baseline_and_both_alphas() -> None:
+def test_comparison_study_has_every_baseline_auto_and_the_fixed_alphas() -> None:
     runs = expand(study("comparison"))
     assert {r.scenario for r in runs} == set(CASES)
     assert {r.policy for r in runs} == {"bayes-swarm", *BASELINES}
-    assert {r.alpha for r in runs if r.scenario == "case4" and r.policy == "bayes-swarm"} == {
-        0.1,
-        0.4,
-    }
+    for case in CASES:
+        bs = [r for r in runs if r.scenario == case and r.policy == "bayes-swarm"]
+        assert {r.alpha for r in bs} == {"auto", 0.02, 0.05, 0.1, 0.2, 0.4}
+        assert len(bs) == 6 * 10
+        exh = [r for r in runs if r.scenario == case and r.policy == "exhaustive"]
+        assert sorted(r.params.get("lane_spacing_m", 0.1) for r in exh) == [0.05, 0.1]
     assert len({r.seed for r in runs}) >= 10
     assert all(r.robots == 5 for r in runs)
+
+
+def test_alphas_take_auto_and_noise_is_a_grid_key(tmp_path: Path) -> None:
+    sweep = Sweep.parse(
+        {"scenarios": ["case2", "gen:small:3"], "alphas": "auto,0:0.2:0.1,default",
+         "noise_std": [0.0, 0.05], "seeds": [1]}
+    )  # fmt: skip
+    runs = expand(sweep)
+    assert {r.alpha for r in runs} == {"auto", 0.0, 0.1, 0.2, None}
+    assert len(runs) == 2 * 5 * 2
+    keys = {r.run_key for r in runs}
+    assert "case2|bayes-swarm|aauto|ndef|s1|e0.05|f:-" in keys
+    assert "gen:small:3|bayes-swarm|a0.1|ndef|s1|e0|f:-" in keys
+    assert "case2|bayes-swarm|adef|ndef|s1|e0|f:-" in keys
+    spec = mission_spec_for(next(r for r in runs if r.noise_std == 0.05))
+    assert spec.scenario.field.noise_std == 0.05
+    auto = next(r for r in runs if r.alpha == "auto" and r.scenario == "gen:small:3")
+    assert mission_spec_for(auto).scenario.policy.params == {"alpha": "auto"}
+    # a table keeps "auto" a string and numbers numbers
+    s = run_sweep(Sweep(grids=[SweepGrid(scenarios=["smoke"], alphas=["auto", 0.4])]), tmp_path,
+                  jobs=0, progress=False)  # fmt: skip
+    assert (s.ran, s.failed) == (2, 0)
+    rows = {r["spec_alpha"]: r for r in load_results(tmp_path)}
+    assert set(rows) == {"auto", 0.4} and rows["auto"]["alpha"] == "auto"
+    assert rows[0.4]["alpha"] == 0.4 and rows["auto"]["success"] is True
+    assert rows["auto"]["bound_s"] == pytest.approx((0.9 * 2**0.5 - 0.05) / 0.1)
 
 
 # -- the CSV ---------------------------------------------------------------------------------
