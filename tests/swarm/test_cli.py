@@ -92,7 +92,11 @@ def test_snapshot_at_writes_knowledge_over_time(tmp_path: Path):
     ("args", "needle"),
     [
         (["run", "cas2"], "unknown scenario 'cas2'"),
-        (["run", "case2", "--alpha", "1.5"], "--alpha: must be a number in [0, 1]"),
+        (["run", "case2", "--alpha", "1.5"], "--alpha: must be a number in [0, 1] or 'auto'"),
+        (["run", "case2", "--alpha", "adaptive"], "(got 'adaptive')"),
+        (["scenarios", "generate", "huge"], "unknown family 'huge'"),
+        (["scenarios", "generate"], "needs a family"),
+        (["run", "gen:large:x"], "the seed must be an integer >= 0"),
         (["run", "case2", "--robots", "0"], "--robots: must be an integer >= 1"),
         (["run", "case2", "--fault", "loss=2"], "loss"),
         (["run", "case2", "--policy", "nope"], "unknown policy 'nope'"),
@@ -148,6 +152,30 @@ def test_scenarios_list_and_show():
     assert info["source"]["value"] == pytest.approx(1.40, abs=0.01)
 
 
+def test_scenarios_generate_prints_or_writes_the_toml(tmp_path: Path):
+    from scenarios import load_scenario, parse_scenario
+
+    p = run_cli("scenarios", "generate", "large", "--seed", "7")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("# swarm scenarios generate large --seed 7; also loadable as")
+    assert parse_scenario(p.stdout) == load_scenario("gen:large:7")
+    out = tmp_path / "field.toml"
+    p = run_cli("scenarios", "generate", "small", "--seed", "3", "--arena", "12", "--out", str(out))
+    assert p.returncode == 0 and p.stdout == "" and "wrote" in p.stderr
+    s = load_scenario(out)
+    assert s == load_scenario("gen:small:3:12") and s.arena.bounds == ((-6.0, 6.0), (-6.0, 6.0))
+    p = run_cli("scenarios", "show", "gen:small:3", "--json")
+    assert len(json.loads(p.stdout)["local_maxima"]) >= 2
+
+
+def test_run_with_alpha_auto_and_fixed(capsys):
+    assert main(["run", "smoke", "--alpha", "auto", "--json", "--quiet"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["alpha"] == "auto" and r["success"] and r["bound_s"] > 0
+    assert main(["run", "smoke", "--alpha", "0.3", "--json", "--quiet"]) == 0
+    assert json.loads(capsys.readouterr().out)["alpha"] == 0.3
+
+
 def test_policies_lists_bayes_swarm_and_baselines():
     p = run_cli("policies")
     names = p.stdout.split()
@@ -188,7 +216,8 @@ def _smoke_with(tmp_path: Path, name: str, old: str, new: str) -> str:
                     "nest = " + "[" * 5000 + "]" * 5000 + "\n[mission]")], 2, "nested too deeply"),
         (lambda d: ["run", _smoke_with(d, "rate.toml", "sample_rate = 1.0",
                     "sample_rate = 1e9")], 2, "robots.sample_rate: gives 1e+10 samples per leg"),
-        (lambda d: ["run", "case2", "--param", "alpha=1.5"], 2, "'alpha' must be in [0, 1]"),
+        (lambda d: ["run", "case2", "--param", "alpha=1.5"], 2,
+         "'alpha' must be a number in [0, 1] or 'auto'"),
         # a run that failed: exit 1
         (lambda d: ["agents", "case2", "--connect", "tcp/127.0.0.1:9", "--run", "r", "--robots",
                     "0"], 1, "no hub answers at tcp/127.0.0.1:9"),

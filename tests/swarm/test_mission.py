@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -29,7 +30,11 @@ def test_split_robots_is_contiguous_and_complete():
 def test_case2_five_robots_finds_the_source():
     r = _result(make_spec("case2", robots=5, seed=0))
     assert r.success and r.reason == "found"
-    assert 0 < r.completion_time_s <= r.t_max_s
+    assert r.alpha == "auto"  # the built-ins' default: the adaptive alpha
+    # the straight-line bound: (|source - start| - eps) / V, and nothing beats it
+    assert r.bound_s == pytest.approx((math.hypot(*r.source) - 0.05) / 0.1)
+    assert r.bound_s <= r.completion_time_s <= 1.3 * r.bound_s
+    assert 0 < r.completion_time_s <= r.t_max_s and r.noise_std == 0.0
     assert r.found_by in range(5)
     assert r.lost_robots == []
     # Every robot decided more than once and shared its observations.
