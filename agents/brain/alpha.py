@@ -48,11 +48,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import minimize
 
 from agents.brain.gp import GaussianProcess
 from transport.geometry import Arena
 
-__all__ = ["RULES", "AdaptiveAlpha", "AlphaChoice", "coverage", "normalised_alpha"]
+__all__ = [
+    "RULES",
+    "AdaptiveAlpha",
+    "AlphaChoice",
+    "best_unrefuted",
+    "coverage",
+    "nearest_distance",
+    "normalised_alpha",
+]
 
 RULES = ("role", "coverage", "const")
 """The α rules :class:`AdaptiveAlpha` knows (``const``: ``hi`` always; with the decoy clause)."""
@@ -79,6 +88,93 @@ def coverage(gp: GaussianProcess, arena: Arena, grid_size: int = 12) -> float:
     pts = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
     var = gp.with_pseudo_inputs(None).variance_normalized(pts)
     return float(np.clip(1.0 - var.mean(), 0.0, 1.0))
+
+
+def nearest_distance(X: np.ndarray, x: np.ndarray) -> float:
+    """Distance from ``x`` to the nearest row of ``X`` (inf when X is empty)."""
+    X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
+    if not len(X):
+        return math.inf
+    d = X - np.asarray(x, dtype=np.float64)
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
+
+
+def best_unrefuted(
+    gp: GaussianProcess,
+    arena: Arena,
+    X: np.ndarray,
+    radius_m: float,
+    *,
+    grid_size: int = 50,
+    max_candidates: int = 8,
+) -> tuple[np.ndarray | None, int]:
+    """The highest local maximum of the GP mean that no observation refutes.
+
+    Eq. (11) takes x̄* = argmax μ. Once x̄* is refuted (an observation within ``radius_m``: the
+    mission would have ended were it the source), the next hypothesis is the next local maximum
+    of μ: the grid nodes (``grid_size``² cell centres) no lower than their 8 neighbours, highest
+    first, each refined by L-BFGS-B ascent of μ inside the arena (an ascent stays in its basin),
+    skipping refined points within ``radius_m`` of an observation or of a point already tried.
+
+    Args:
+        gp: the fitted GP.
+        arena: the arena.
+        X: every observation known (before down-sampling), shape (n, 2).
+        radius_m: the refutation radius (the decoy clause's).
+        grid_size: nodes per axis of the grid of μ.
+        max_candidates: most local maxima refined.
+
+    Returns:
+        (the hypothesis, or None when every candidate is refuted; how many were refuted).
+    """
+    lo, hi = arena.lower, arena.upper
+    xs = lo[0] + (np.arange(grid_size) + 0.5) * (hi[0] - lo[0]) / grid_size
+    ys = lo[1] + (np.arange(grid_size) + 0.5) * (hi[1] - lo[1]) / grid_size
+    M = gp.predict_mean_grid(xs, ys)
+    P = np.pad(M, 1, constant_values=-np.inf)
+    core = P[1:-1, 1:-1]
+    peak = np.ones_like(core, dtype=bool)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di or dj:
+                peak &= core >= P[1 + di : P.shape[0] - 1 + di, 1 + dj : P.shape[1] - 1 + dj]
+    ii, jj = np.nonzero(peak)
+    order = np.argsort(-M[ii, jj], kind="stable")[:max_candidates]
+    scale = float(np.max(hi - lo))
+    bounds = list(zip(lo / scale, hi / scale, strict=True))
+
+    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
+        m, g = gp.predict_mean_grad(z * scale)
+        return -m, -g * scale
+
+    tried: list[np.ndarray] = []
+    refuted = 0
+    for k in order:
+        start = np.array([xs[ii[k]], ys[jj[k]]])
+        res = minimize(neg, start / scale, jac=True, method="L-BFGS-B", bounds=bounds,
+                       options={"ftol": 1e-12, "gtol": 1e-9, "maxiter": 100})  # fmt: skip
+        x = arena.clip(res.x * scale)
+        if any(float(np.hypot(*(x - t))) <= radius_m for t in tried):
+            continue  # the same maximum reached from another node
+        tried.append(x)
+        if nearest_distance(X, x) > radius_m:
+            return x, refuted
+        refuted += 1
+    return None, refuted
+
+
+def _ascend(gp: GaussianProcess, arena: Arena, x0: np.ndarray) -> np.ndarray:
+    lo, hi = arena.lower, arena.upper
+    scale = float(np.max(hi - lo))
+
+    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
+        m, g = gp.predict_mean_grad(z * scale)
+        return -m, -g * scale
+
+    res = minimize(neg, arena.clip(x0) / scale, jac=True, method="L-BFGS-B",
+                   bounds=list(zip(lo / scale, hi / scale, strict=True)),
+                   options={"ftol": 1e-12, "gtol": 1e-9, "maxiter": 100})  # fmt: skip
+    return arena.clip(res.x * scale)
 
 
 def normalised_alpha(w: float, dh: float, dg: float) -> float:
@@ -108,6 +204,9 @@ class AlphaChoice:
         role: 1.0 for the verifier (the robot nearest x̄*), 0.0 for an explorer.
         decoy: 1.0 when x̄* has been sampled (within ``decoy_radius_m``), else 0.0.
         d_sample_m: distance from x̄* to the nearest observation, metres.
+        target: the point h pulls towards: x̄*, or (``tabu``) the best unrefuted local
+            maximum of μ once x̄* is refuted.
+        refuted: how many local maxima of μ were refuted before ``target`` (0: x̄* itself).
     """
 
     alpha: float | Callable[[float, float], float]
@@ -115,6 +214,8 @@ class AlphaChoice:
     role: float
     decoy: float
     d_sample_m: float
+    target: np.ndarray
+    refuted: float = 0.0
 
 
 class AdaptiveAlpha:
@@ -146,6 +247,8 @@ class AdaptiveAlpha:
         decoy: bool = True,
         decoy_radius_m: float | None = None,
         norm: bool = False,
+        tabu: bool = True,
+        local_w: float = 0.5,
         grid_size: int = 12,
         epsilon_m: float = 0.05,
     ) -> None:
@@ -170,6 +273,8 @@ class AdaptiveAlpha:
         self.decoy = bool(decoy)
         self.decoy_radius_m = float(radius)
         self.norm = bool(norm)
+        self.tabu = bool(tabu)
+        self.local_w = float(local_w)
         self.grid_size = int(grid_size)
 
     def choose(
@@ -198,14 +303,23 @@ class AdaptiveAlpha:
         x_star = np.asarray(x_star, dtype=np.float64)
         X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
         c = coverage(gp, arena, self.grid_size)
-        d_sample = float(np.sqrt(((X - x_star) ** 2).sum(axis=1).min())) if len(X) else math.inf
-        ends = np.asarray(peer_segments, dtype=np.float64).reshape(-1, 2, 2)[:, 1, :]
-        d_self = float(np.hypot(*(np.asarray(position, dtype=np.float64) - x_star)))
-        d_peer = float(np.sqrt(((ends - x_star) ** 2).sum(axis=1)).min()) if len(ends) else math.inf
-        verifier = d_self <= d_peer
+        d_sample = nearest_distance(X, x_star)
         is_decoy = self.decoy and d_sample <= self.decoy_radius_m
+        target: np.ndarray | None = x_star
+        refuted = 0
         if is_decoy:
-            value = 0.0  # x̄* is known not to be the source: knowledge gain only
+            # x̄* is known not to be the source: pursue the next hypothesis, if any
+            target, refuted = (
+                best_unrefuted(gp, arena, X, self.decoy_radius_m) if self.tabu else (None, 1)
+            )
+            refuted += 1
+        aim = x_star if target is None else target
+        ends = np.asarray(peer_segments, dtype=np.float64).reshape(-1, 2, 2)[:, 1, :]
+        d_self = float(np.hypot(*(np.asarray(position, dtype=np.float64) - aim)))
+        d_peer = float(np.sqrt(((ends - aim) ** 2).sum(axis=1)).min()) if len(ends) else math.inf
+        verifier = d_self <= d_peer
+        if target is None:
+            value = 0.0  # every hypothesis refuted: knowledge gain only
         elif self.rule == "role":
             value = self.hi if verifier else self.lo
         elif self.rule == "coverage":
@@ -213,13 +327,21 @@ class AdaptiveAlpha:
         else:
             value = self.hi
         alpha: float | Callable[[float, float], float] = value
-        if self.norm and not is_decoy:
+        if self.norm and target is not None:
             w = value
             alpha = lambda dh, dg: normalised_alpha(w, dh, dg)  # noqa: E731
+        if self.rule == "role" and not verifier and self.local_w > 0.0:
+            local = _ascend(gp, arena, np.asarray(position, dtype=np.float64))
+            if nearest_distance(X, local) > self.decoy_radius_m:
+                aim = local
+                lw = self.local_w
+                alpha = lambda dh, dg: normalised_alpha(lw, dh, dg)  # noqa: E731
         return AlphaChoice(
             alpha=alpha,
             coverage=c,
             role=float(verifier),
             decoy=float(is_decoy),
             d_sample_m=d_sample if math.isfinite(d_sample) else -1.0,
+            target=aim,
+            refuted=float(refuted),
         )

@@ -115,6 +115,8 @@ class BayesSwarmPolicy:
         auto_decoy: bool = True,
         auto_decoy_radius_m: float | None = None,
         auto_norm: bool = False,
+        auto_tabu: bool = True,
+        auto_local_w: float = 0.5,
         noise_var_min: float = 1e-6,
     ) -> None:
         auto = alpha == "auto"
@@ -147,6 +149,8 @@ class BayesSwarmPolicy:
                 decoy=auto_decoy,
                 decoy_radius_m=auto_decoy_radius_m,
                 norm=auto_norm,
+                tabu=auto_tabu,
+                local_w=auto_local_w,
                 epsilon_m=motion.epsilon_m,
             )
             if auto
@@ -216,13 +220,13 @@ class BayesSwarmPolicy:
             choice = self.auto_alpha.choose(
                 self.gp, self.arena, x_star, position, X_raw, state.peer_segments
             )
-            alpha = choice.alpha
+            alpha, target = choice.alpha, choice.target
         else:
-            choice, alpha = None, self.alpha
+            choice, alpha, target = None, self.alpha, x_star
         phase = keyed_uniform(self.seed, "policy", self.name, state.robot, state.decision_index)
         res = maximize_acquisition(
             vm,
-            x_star,
+            target,
             position,
             reach,
             self.arena,
@@ -260,5 +264,6 @@ class BayesSwarmPolicy:
                 role=choice.role,
                 decoy=choice.decoy,
                 d_sample_m=choice.d_sample_m,
+                refuted=choice.refuted,
             )
         return Decision(waypoint=res.waypoint, expected_source=x_star, info=info)
