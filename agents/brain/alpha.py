@@ -9,36 +9,38 @@ distance d to x̄*. Exploitation wins where α·Δh > (1-α)·Δg, so α fixes a
 source.
 
 :class:`AdaptiveAlpha` computes α per decision from what the robot knows (its data, the peers'
-plans, its GP) with no reference to the signal's values, which the GP gets confidently wrong on a
-decoy (its amplitude reflects only what was seen). Three ingredients, each a rule of its own
-(``rule``) so that the candidates can be measured one against another
-(``docs/policies.md``, "Adaptive α: candidates and measurements"):
+plans, its GP), never by comparing values of μ: the GP's amplitude reflects only what was seen,
+so it is confidently wrong on a decoy. The default rule (``rule="role"``):
 
-- **roles** (``rule="role"``, the default): the robot nearest to x̄* (own position against the
-  peers' planned end points) is the *verifier* and exploits with ``hi``; every other robot is an
-  *explorer* with ``lo``. One robot checks the swarm's best guess while the rest keep gaining
-  knowledge — the behaviour the paper's Fig. 5(b) shows at its best α ("one robot reaches the
-  source while the others are still exploring"). The swarm size enters by itself.
-- **coverage schedule** (``rule="coverage"``): α = lo + (hi - lo)·C^γ with the coverage
-  C = 1 - mean over a grid of the arena of σ²/σ_f² (the posterior variance reduction behind
-  GP-UCB's information-gain bound; Srinivas et al. 2010).
-- **spread normalisation** (``norm=True``): α is read as a weight w of the spread-normalised
-  objective w·h/Δh + (1-w)·g/Δg, which has the argmax of α'·h + (1-α')·g with
-  α' = w·Δg / (w·Δg + (1-w)·Δh).
-
-and one clause that applies to every rule:
-
+- **verifier**: the robot nearest to the hypothesis (its own position against the peers'
+  planned end points) exploits it with α = ``hi`` (1): it heads straight for it. The hypothesis
+  is x̄* (Eq. 11), or, once x̄* is refuted (below), the best unrefuted local maximum of μ
+  (``tabu``). One robot checks the swarm's best guess — the behaviour the paper's Fig. 5(b) shows
+  at its best α ("one robot reaches the source while the others are still exploring");
+- **explorers**: every other robot gains knowledge (Eqs. 12-13) and leans towards the peak of
+  its *own* basin of μ (gradient ascent of μ from its position), when nobody has sampled that
+  peak: the spread-normalised objective w·h/Δh + (1 - w)·g/Δg with w = ``local_w`` (0.5), i.e.
+  α' = w·Δg / (w·Δg + (1 - w)·Δh) (:func:`normalised_alpha`). Normalising by the spreads over the
+  reachable disc makes the lean the same on a 2.4 m and a 48 m arena: a slope the explorer
+  crosses is climbed, whatever the length-scale, while a flat or refuted basin leaves pure
+  exploration (α = ``lo`` = 0). Swarm size enters by itself (one verifier among N);
 - **decoy clause** (``decoy=True``): the mission ends when a robot comes within ε of the source,
-  so a sample p taken while the mission goes on has |source - p| > ε. If x̄* lies within
-  ε - e of p, the source is not within e of x̄*: x̄* is not an estimate of the source to within e
-  but a decoy. With e = ε/2 (``decoy_radius_m`` = ε/2 by default) α = 0 for every robot (pure
-  knowledge gain) until the GP's argmax moves to a point nobody has sampled. This is
-  Bayes-Swarm-P's "known fake source" rule with the one fact a robot can rely on. A radius of ε
-  itself (e = 0) also fires when x̄* is a refined estimate of the true source a few centimetres
-  from a sample, and stops the final approach (measured: gen:small:105). No memory is kept: a
-  noisy field can put x̄* off a sample near the true source, and the next x̄* is checked again.
+  so an observation p taken while the mission goes on has |source - p| > ε. If a hypothesis lies
+  within ε - e of p, the source is not within e of it: it is refuted, a decoy. With e = ε/2
+  (``decoy_radius_m`` = ε/2 by default). This is Bayes-Swarm-P's "known fake source" rule with
+  the one fact a robot can rely on. A radius of ε itself (e = 0) also fires when x̄* is a
+  refined estimate of the true source a few centimetres from a sample, and stops the final
+  approach (measured: gen:small:105). No memory is kept: a noisy field can put x̄* off a sample
+  near the true source, and the next x̄* is checked again.
 
-Pure numpy: no I/O, no clock, deterministic.
+Rejected candidates stay reachable for their measurements (``docs/policies.md``, "Adaptive α:
+candidates and measurements"): ``rule="coverage"`` (α = lo + (hi - lo)·C^γ with the coverage
+C = 1 - mean σ²/σ_f² over a grid of the arena, the posterior variance reduction behind GP-UCB's
+information-gain bound; Srinivas et al. 2010), ``rule="const"`` with ``norm=True`` (one
+spread-normalised weight for every robot), ``tabu=False``, ``local_w=0``. C is logged by every
+rule.
+
+Pure numpy/scipy: no I/O, no clock, deterministic.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ __all__ = [
     "RULES",
     "AdaptiveAlpha",
     "AlphaChoice",
+    "ascend",
     "best_unrefuted",
     "coverage",
     "nearest_distance",
@@ -99,6 +102,22 @@ def nearest_distance(X: np.ndarray, x: np.ndarray) -> float:
     return float(np.sqrt(np.einsum("ij,ij->i", d, d).min()))
 
 
+def ascend(gp: GaussianProcess, arena: Arena, x0: np.ndarray) -> np.ndarray:
+    """The local maximum of μ reached from ``x0`` by L-BFGS-B ascent inside the arena (the peak
+    of x0's basin; the analytic gradient of the GP mean, coordinates scaled by the arena)."""
+    lo, hi = arena.lower, arena.upper
+    scale = float(np.max(hi - lo))
+
+    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
+        m, g = gp.predict_mean_grad(z * scale)
+        return -m, -g * scale
+
+    res = minimize(neg, arena.clip(np.asarray(x0, dtype=np.float64)) / scale, jac=True,
+                   method="L-BFGS-B", bounds=list(zip(lo / scale, hi / scale, strict=True)),
+                   options={"ftol": 1e-12, "gtol": 1e-9, "maxiter": 100})  # fmt: skip
+    return arena.clip(res.x * scale)
+
+
 def best_unrefuted(
     gp: GaussianProcess,
     arena: Arena,
@@ -113,8 +132,8 @@ def best_unrefuted(
     Eq. (11) takes x̄* = argmax μ. Once x̄* is refuted (an observation within ``radius_m``: the
     mission would have ended were it the source), the next hypothesis is the next local maximum
     of μ: the grid nodes (``grid_size``² cell centres) no lower than their 8 neighbours, highest
-    first, each refined by L-BFGS-B ascent of μ inside the arena (an ascent stays in its basin),
-    skipping refined points within ``radius_m`` of an observation or of a point already tried.
+    first, each refined by :func:`ascend` (an ascent stays in its basin), skipping refined points
+    within ``radius_m`` of an observation or of a point already tried.
 
     Args:
         gp: the fitted GP.
@@ -140,20 +159,10 @@ def best_unrefuted(
                 peak &= core >= P[1 + di : P.shape[0] - 1 + di, 1 + dj : P.shape[1] - 1 + dj]
     ii, jj = np.nonzero(peak)
     order = np.argsort(-M[ii, jj], kind="stable")[:max_candidates]
-    scale = float(np.max(hi - lo))
-    bounds = list(zip(lo / scale, hi / scale, strict=True))
-
-    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
-        m, g = gp.predict_mean_grad(z * scale)
-        return -m, -g * scale
-
     tried: list[np.ndarray] = []
     refuted = 0
     for k in order:
-        start = np.array([xs[ii[k]], ys[jj[k]]])
-        res = minimize(neg, start / scale, jac=True, method="L-BFGS-B", bounds=bounds,
-                       options={"ftol": 1e-12, "gtol": 1e-9, "maxiter": 100})  # fmt: skip
-        x = arena.clip(res.x * scale)
+        x = ascend(gp, arena, np.array([xs[ii[k]], ys[jj[k]]]))
         if any(float(np.hypot(*(x - t))) <= radius_m for t in tried):
             continue  # the same maximum reached from another node
         tried.append(x)
@@ -161,20 +170,6 @@ def best_unrefuted(
             return x, refuted
         refuted += 1
     return None, refuted
-
-
-def _ascend(gp: GaussianProcess, arena: Arena, x0: np.ndarray) -> np.ndarray:
-    lo, hi = arena.lower, arena.upper
-    scale = float(np.max(hi - lo))
-
-    def neg(z: np.ndarray) -> tuple[float, np.ndarray]:
-        m, g = gp.predict_mean_grad(z * scale)
-        return -m, -g * scale
-
-    res = minimize(neg, arena.clip(x0) / scale, jac=True, method="L-BFGS-B",
-                   bounds=list(zip(lo / scale, hi / scale, strict=True)),
-                   options={"ftol": 1e-12, "gtol": 1e-9, "maxiter": 100})  # fmt: skip
-    return arena.clip(res.x * scale)
 
 
 def normalised_alpha(w: float, dh: float, dg: float) -> float:
@@ -193,43 +188,53 @@ def normalised_alpha(w: float, dh: float, dg: float) -> float:
     return float(w * dg / (w * dg + (1.0 - w) * dh))
 
 
+def _normalised(w: float) -> Callable[[float, float], float]:
+    return lambda dh, dg: normalised_alpha(w, dh, dg)
+
+
 @dataclass(frozen=True)
 class AlphaChoice:
-    """One decision's α and why.
+    """One decision's α, the point h pulls towards, and why.
 
     Attributes:
-        alpha: α of Eq. (8) (a number), or a function of the fan's spreads (Δh, Δg) when the
-            rule normalises by them (then the acquisition reports the number it used).
+        alpha: α of Eq. (8) (a number), or a function of the fan's spreads (Δh, Δg) when it is
+            spread-normalised (then the acquisition reports the number it used).
+        target: the point h pulls towards (Eq. 10's x̄*): the hypothesis, or an explorer's local
+            peak.
         coverage: C of :func:`coverage`, in [0, 1].
-        role: 1.0 for the verifier (the robot nearest x̄*), 0.0 for an explorer.
-        decoy: 1.0 when x̄* has been sampled (within ``decoy_radius_m``), else 0.0.
+        role: 1.0 for the verifier (the robot nearest the hypothesis), 0.0 for an explorer.
+        decoy: 1.0 when x̄* (Eq. 11) is refuted (an observation within ``decoy_radius_m``).
         d_sample_m: distance from x̄* to the nearest observation, metres.
-        target: the point h pulls towards: x̄*, or (``tabu``) the best unrefuted local
-            maximum of μ once x̄* is refuted.
-        refuted: how many local maxima of μ were refuted before ``target`` (0: x̄* itself).
+        refuted: how many local maxima of μ were refuted before the hypothesis (0: x̄* itself).
+        local: 1.0 when an explorer leans towards its local peak.
     """
 
     alpha: float | Callable[[float, float], float]
+    target: np.ndarray
     coverage: float
     role: float
     decoy: float
     d_sample_m: float
-    target: np.ndarray
     refuted: float = 0.0
+    local: float = 0.0
 
 
 class AdaptiveAlpha:
     """The situation-adaptive α of ``alpha = "auto"`` (see the module docstring).
 
     Args:
-        rule: ``"role"`` (verifier ``hi``, explorers ``lo``), ``"coverage"``
-            (lo + (hi - lo)·C^γ) or ``"const"`` (``hi``).
+        rule: ``"role"`` (verifier ``hi``, explorers ``lo`` or their local lean), ``"coverage"``
+            (lo + (hi - lo)·C^γ for every robot) or ``"const"`` (``hi`` for every robot).
         lo, hi: the low and high α (in [0, 1], lo <= hi).
         gamma: the coverage exponent γ (> 0).
         decoy: apply the decoy clause.
-        decoy_radius_m: a sample this close to x̄* marks it as not the source; default half
-            the mission's ε (``epsilon_m``).
+        decoy_radius_m: an observation this close refutes a hypothesis; default half the
+            mission's ε (``epsilon_m``).
         norm: read the rule's value as the weight w of the spread-normalised objective.
+        tabu: once x̄* is refuted, pursue the best unrefuted local maximum of μ (else α = 0
+            until x̄* moves).
+        local_w: the explorers' spread-normalised lean towards the unrefuted peak of their own
+            basin of μ, in [0, 1] (0: pure knowledge gain); ``role`` only.
         grid_size: nodes per axis of the coverage grid.
         epsilon_m: the mission's success radius ε.
 
@@ -254,8 +259,8 @@ class AdaptiveAlpha:
     ) -> None:
         if rule not in RULES:
             raise ValueError(f"'auto_rule' must be one of {', '.join(RULES)} (got {rule!r})")
-        for name, v in (("auto_lo", lo), ("auto_hi", hi)):
-            if not (isinstance(v, int | float) and 0.0 <= v <= 1.0):
+        for name, v in (("auto_lo", lo), ("auto_hi", hi), ("auto_local_w", local_w)):
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
                 raise ValueError(f"'{name}' must be a number in [0, 1] (got {v!r})")
         if lo > hi:
             raise ValueError(f"'auto_lo' must be <= 'auto_hi' (got {lo!r} > {hi!r})")
@@ -286,7 +291,10 @@ class AdaptiveAlpha:
         X: np.ndarray,
         peer_segments: np.ndarray,
     ) -> AlphaChoice:
-        """α for one decision.
+        """α and the target of h for one decision.
+
+        Order: the decoy clause on x̄* (and the tabu hypothesis), then the role against the
+        hypothesis, then the rule's α, then an explorer's local lean.
 
         Args:
             gp: the robot's fitted GP (its data only; the peers' plans do not enter C).
@@ -294,31 +302,31 @@ class AdaptiveAlpha:
             x_star: x̄* of this decision (Eq. 11).
             position: the robot's position x_r.
             X: every observation the robot knows (own and peers', before down-sampling: a
-                thinned set could drop the sample that marks a decoy), shape (n, 2).
+                thinned set could drop the sample that refutes a hypothesis), shape (n, 2).
             peer_segments: the peers' planned segments (start, end), shape (m, 2, 2).
 
         Returns:
             The choice with its diagnostics.
         """
         x_star = np.asarray(x_star, dtype=np.float64)
+        position = np.asarray(position, dtype=np.float64)
         X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
         c = coverage(gp, arena, self.grid_size)
         d_sample = nearest_distance(X, x_star)
         is_decoy = self.decoy and d_sample <= self.decoy_radius_m
-        target: np.ndarray | None = x_star
+        hypothesis: np.ndarray | None = x_star
         refuted = 0
-        if is_decoy:
-            # x̄* is known not to be the source: pursue the next hypothesis, if any
-            target, refuted = (
-                best_unrefuted(gp, arena, X, self.decoy_radius_m) if self.tabu else (None, 1)
+        if is_decoy:  # x̄* is known not to be the source: the next hypothesis, if any
+            hypothesis, refuted = (
+                best_unrefuted(gp, arena, X, self.decoy_radius_m) if self.tabu else (None, 0)
             )
-            refuted += 1
-        aim = x_star if target is None else target
+            refuted = max(refuted, 1)  # x̄* itself is usually the first grid candidate
+        aim = x_star if hypothesis is None else hypothesis
         ends = np.asarray(peer_segments, dtype=np.float64).reshape(-1, 2, 2)[:, 1, :]
-        d_self = float(np.hypot(*(np.asarray(position, dtype=np.float64) - aim)))
+        d_self = float(np.hypot(*(position - aim)))
         d_peer = float(np.sqrt(((ends - aim) ** 2).sum(axis=1)).min()) if len(ends) else math.inf
         verifier = d_self <= d_peer
-        if target is None:
+        if hypothesis is None:
             value = 0.0  # every hypothesis refuted: knowledge gain only
         elif self.rule == "role":
             value = self.hi if verifier else self.lo
@@ -327,21 +335,20 @@ class AdaptiveAlpha:
         else:
             value = self.hi
         alpha: float | Callable[[float, float], float] = value
-        if self.norm and target is not None:
-            w = value
-            alpha = lambda dh, dg: normalised_alpha(w, dh, dg)  # noqa: E731
+        if self.norm and hypothesis is not None:
+            alpha = _normalised(value)
+        local = False
         if self.rule == "role" and not verifier and self.local_w > 0.0:
-            local = _ascend(gp, arena, np.asarray(position, dtype=np.float64))
-            if nearest_distance(X, local) > self.decoy_radius_m:
-                aim = local
-                lw = self.local_w
-                alpha = lambda dh, dg: normalised_alpha(lw, dh, dg)  # noqa: E731
+            peak = ascend(gp, arena, position)
+            if nearest_distance(X, peak) > self.decoy_radius_m:
+                aim, alpha, local = peak, _normalised(self.local_w), True
         return AlphaChoice(
             alpha=alpha,
+            target=aim,
             coverage=c,
             role=float(verifier),
             decoy=float(is_decoy),
             d_sample_m=d_sample if math.isfinite(d_sample) else -1.0,
-            target=aim,
             refuted=float(refuted),
+            local=float(local),
         )

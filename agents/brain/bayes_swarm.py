@@ -64,9 +64,9 @@ class BayesSwarmPolicy:
             decision state carries them too).
         alpha: exploitation coefficient α of Eq. (8): a number in [0, 1], or ``"auto"`` (the
             default) for the situation-adaptive α of :class:`agents.brain.alpha.AdaptiveAlpha`.
-        auto_rule, auto_lo, auto_hi, auto_gamma, auto_decoy, auto_decoy_radius_m, auto_norm:
-            the adaptive α's settings (``AdaptiveAlpha``'s ``rule, lo, hi, gamma, decoy,
-            decoy_radius_m, norm``); ignored with a fixed α.
+        auto_rule, auto_lo, auto_hi, auto_gamma, auto_decoy, auto_decoy_radius_m, auto_norm,
+        auto_tabu, auto_local_w: the adaptive α's settings (``AdaptiveAlpha``'s ``rule, lo, hi,
+            gamma, decoy, decoy_radius_m, norm, tabu, local_w``); ignored with a fixed α.
         n_max: down-sampling budget N_max (Alg. 2).
         refit_every: hyperparameters are re-fitted every this many decisions (Cholesky appends or
             refactorisations with fixed hyperparameters in between).
@@ -265,5 +265,6 @@ class BayesSwarmPolicy:
                 decoy=choice.decoy,
                 d_sample_m=choice.d_sample_m,
                 refuted=choice.refuted,
+                local=choice.local,
             )
         return Decision(waypoint=res.waypoint, expected_source=x_star, info=info)

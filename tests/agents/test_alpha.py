@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from agents.brain import BayesSwarmPolicy, DecisionState, MotionSpec
-from agents.brain.alpha import AdaptiveAlpha, coverage, normalised_alpha
+from agents.brain.alpha import (
+    AdaptiveAlpha,
+    ascend,
+    best_unrefuted,
+    coverage,
+    normalised_alpha,
+)
 from agents.brain.bayes_swarm import arena_gp
 from agents.brain.gp import GaussianProcess
 from transport.geometry import Arena
@@ -85,7 +91,8 @@ def _choose(rule: AdaptiveAlpha, X, position, peers, x_star=(1.9, 2.3)):
 
 
 def test_decoy_clause_drops_alpha_once_a_sample_is_within_epsilon_of_x_star() -> None:
-    rule = AdaptiveAlpha(rule="role", lo=0.02, hi=1.0, epsilon_m=0.05)
+    # without tabu and local lean: a refuted x̄* leaves pure knowledge gain for everyone
+    rule = AdaptiveAlpha(rule="role", lo=0.02, hi=1.0, epsilon_m=0.05, tabu=False, local_w=0.0)
     assert rule.decoy_radius_m == 0.025  # ε/2 by default
     X = _path(20)
     far = _choose(rule, X, position=(1.0, 1.0), peers=[])
@@ -96,20 +103,68 @@ def test_decoy_clause_drops_alpha_once_a_sample_is_within_epsilon_of_x_star() ->
     assert near.d_sample_m == pytest.approx(0.02)
     # 3 cm is not within ε/2: the source may still be within ε/2 of x̄*
     assert _choose(rule, np.vstack([X, [[1.9, 2.27]]]), (1.0, 1.0), []).decoy == 0.0
-    wide = AdaptiveAlpha(rule="role", decoy_radius_m=0.05)
+    wide = AdaptiveAlpha(rule="role", decoy_radius_m=0.05, tabu=False, local_w=0.0)
     assert _choose(wide, np.vstack([X, [[1.9, 2.26]]]), (1.0, 1.0), []).decoy == 1.0
     # without the clause the rule is left alone
-    off = AdaptiveAlpha(rule="role", lo=0.02, hi=1.0, decoy=False)
+    off = AdaptiveAlpha(rule="role", lo=0.02, hi=1.0, decoy=False, local_w=0.0)
     assert _choose(off, np.vstack([X, [[1.9, 2.3]]]), (1.0, 1.0), []).alpha == 1.0
 
 
 def test_the_robot_nearest_to_x_star_verifies_and_the_others_explore() -> None:
-    rule = AdaptiveAlpha(rule="role", lo=0.05, hi=0.9)
+    rule = AdaptiveAlpha(rule="role", lo=0.05, hi=0.9, local_w=0.0)
     X = _path(20)
     peers = [[[0.0, 0.0], [1.5, 2.0]], [[0.0, 0.0], [0.2, 0.2]]]  # one peer's plan ends nearer
     assert _choose(rule, X, position=(1.0, 1.0), peers=peers).alpha == 0.05
     assert _choose(rule, X, position=(1.8, 2.2), peers=peers).alpha == 0.9
     assert _choose(rule, X, position=(1.0, 1.0), peers=[]).alpha == 0.9  # alone: verifies
+
+
+A, B = np.array([0.6, 0.6]), np.array([1.65, 1.95])
+
+
+def _two_bumps() -> tuple[GaussianProcess, np.ndarray]:
+    """A GP of two bumps, A (1.0, on a sample) and B (0.6, 15+ cm from every sample)."""
+    g = np.linspace(0.0, 2.4, 9)  # 0.3 m spacing: A = (0.6, 0.6) is a node, B is not
+    X = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    y = np.exp(-((X - A) ** 2).sum(1) / 0.18) + 0.6 * np.exp(-((X - B) ** 2).sum(1) / 0.18)
+    gp = GaussianProcess(length_scale=0.3, signal_var=1.0, noise_var=1e-6, min_points_for_mle=10**6)
+    return gp.fit(X, y), X
+
+
+def test_tabu_hands_the_verifier_the_best_unrefuted_local_maximum() -> None:
+    gp, X = _two_bumps()
+    x_star = ascend(gp, ARENA, A + 0.05)
+    assert np.hypot(*(x_star - A)) < 0.025  # Eq. (11)'s x̄* sits on the sample at A: refuted
+    nxt, refuted = best_unrefuted(gp, ARENA, X, 0.025)
+    assert nxt is not None and np.hypot(*(nxt - B)) < 0.1 and refuted == 1
+    rule = AdaptiveAlpha(rule="role", local_w=0.0)
+    near_b = rule.choose(gp, ARENA, x_star, np.array([1.5, 1.8]), X, np.array([[A, A]]))
+    assert near_b.decoy == 1.0 and near_b.refuted == 1.0 and near_b.role == 1.0
+    assert near_b.alpha == 1.0 and np.allclose(near_b.target, nxt)
+    # a peer's plan ends nearer B: this robot explores
+    far = rule.choose(gp, ARENA, x_star, np.array([0.2, 2.2]), X, np.array([[A, B]]))
+    assert (far.role, far.alpha) == (0.0, 0.0)
+    # every local maximum refuted: no hypothesis, everybody explores
+    X_all = np.vstack([X, nxt[None, :]])
+    assert best_unrefuted(gp, ARENA, X_all, 0.025)[0] is None
+
+
+def test_an_explorer_leans_towards_the_unrefuted_peak_of_its_own_basin() -> None:
+    gp, X = _two_bumps()
+    rule = AdaptiveAlpha(rule="role", local_w=0.5)
+    peers = np.array([[A, A]])  # the verifier of A
+    unsampled_a = X[np.hypot(*(X - A).T) > 0.1]  # as if A had not been visited
+    c = rule.choose(gp, ARENA, A, np.array([2.1, 2.1]), unsampled_a, peers)
+    assert c.role == 0.0 and c.local == 1.0
+    assert np.hypot(*(c.target - B)) < 0.1  # its basin's peak, not x̄*
+    assert callable(c.alpha) and c.alpha(0.5, 1e-3) == pytest.approx(
+        normalised_alpha(0.5, 0.5, 1e-3)
+    )
+    # in A's basin the peak is A, which has been sampled: no lean, pure knowledge gain
+    c = rule.choose(gp, ARENA, B, np.array([0.8, 0.5]), X, np.array([[B, B]]))
+    assert (c.role, c.local, c.alpha) == (0.0, 0.0, 0.0)
+    # the verifier never leans
+    assert rule.choose(gp, ARENA, B, B + 0.2, X, np.array([[A, A]])).local == 0.0
 
 
 def test_coverage_rule_follows_the_schedule() -> None:
@@ -136,6 +191,7 @@ def test_norm_gives_a_function_of_the_spreads() -> None:
         ({"lo": 0.5, "hi": 0.2}, "'auto_lo' must be <= 'auto_hi'"),
         ({"gamma": 0}, "'auto_gamma' must be a finite number > 0"),
         ({"decoy_radius_m": -1.0}, "'auto_decoy_radius_m' must be a number >= 0"),
+        ({"local_w": 1.5}, r"'auto_local_w' must be a number in \[0, 1\]"),
     ],
 )
 def test_bad_settings_name_the_parameter(kwargs, match) -> None:
