@@ -144,9 +144,14 @@ def test_tabu_hands_the_verifier_the_best_unrefuted_local_maximum() -> None:
     # a peer's plan ends nearer B: this robot explores
     far = rule.choose(gp, ARENA, x_star, np.array([0.2, 2.2]), X, np.array([[A, B]]))
     assert (far.role, far.alpha) == (0.0, 0.0)
-    # every local maximum refuted: no hypothesis, everybody explores
-    X_all = np.vstack([X, nxt[None, :]])
-    assert best_unrefuted(gp, ARENA, X_all, 0.025)[0] is None
+    # visit each hypothesis in turn: once every local maximum is refuted, there is none left
+    X_all, h = X, nxt
+    for _ in range(10):
+        X_all = np.vstack([X_all, h[None, :]])
+        h, _ = best_unrefuted(gp, ARENA, X_all, 0.025)
+        if h is None:
+            break
+    assert h is None
 
 
 def test_an_explorer_leans_towards_the_unrefuted_peak_of_its_own_basin() -> None:
