@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from agents.brain.acquisition import expected_source, maximize_acquisition, pseudo_inputs
+from agents.brain.alpha import AdaptiveAlpha
 from agents.brain.downsample import IncrementalThinner, downsample
 from agents.brain.first_decision import first_waypoint
 from agents.brain.gp import GaussianProcess
@@ -31,12 +32,14 @@ def arena_gp(
     prior_length_scale_m: float | None = None,
     mle_max_points: int | None = None,
     warm_max_iter: int | None = None,
+    noise_var_min: float = 1e-6,
 ) -> GaussianProcess:
     """The knowledge model's GP with priors and bounds set from the arena and the sampling.
 
     Prior length-scale a quarter of the arena's shorter side (used until ``min_points_for_mle``
     points exist); length-scale bounds from two sample spacings to twice the arena diagonal;
-    normalised signal variance 1e-2..1e2; noise variance 1e-6..1. ``mle_max_points`` and
+    normalised signal variance 1e-2..1e2; noise variance ``noise_var_min``..1 (normalised
+    units: 1e-4 is MATLAB fitrgp's floor σ_n >= 1e-2·std(y)). ``mle_max_points`` and
     ``warm_max_iter`` bound a refit's cost (``GaussianProcess``); by default the MLE is exact.
     """
     spacing = motion.speed_mps / motion.sample_rate_hz
@@ -47,10 +50,10 @@ def arena_gp(
     return GaussianProcess(
         length_scale=ell0,
         signal_var=1.0,
-        noise_var=1e-4,
+        noise_var=max(1e-4, noise_var_min),
         length_scale_bounds=(ell_lo, max(2.0 * diag, ell0)),
         signal_var_bounds=(1e-2, 1e2),
-        noise_var_bounds=(1e-6, 1.0),
+        noise_var_bounds=(noise_var_min, 1.0),
         min_points_for_mle=min_points_for_mle,
         refit_every=refit_every,
         mle_max_points=mle_max_points,
@@ -68,7 +71,11 @@ class BayesSwarmPolicy:
             candidate rays (``keyed_uniform(seed, "policy", "bayes-swarm", robot, k)``).
         robot, n_robots: this robot's id and the swarm size (every policy takes them; the
             decision state carries them too).
-        alpha: exploitation coefficient α of Eq. (8), in [0, 1].
+        alpha: exploitation coefficient α of Eq. (8): a number in [0, 1], or ``"auto"`` (the
+            default) for the situation-adaptive α of :class:`agents.brain.alpha.AdaptiveAlpha`.
+        auto_rule, auto_lo, auto_hi, auto_gamma, auto_decoy, auto_decoy_radius_m, auto_norm,
+        auto_tabu, auto_local_w: the adaptive α's settings (``AdaptiveAlpha``'s ``rule, lo, hi,
+            gamma, decoy, decoy_radius_m, norm, tabu, local_w``); ignored with a fixed α.
         n_max: down-sampling budget N_max (Alg. 2).
         refit_every: hyperparameters are re-fitted every this many decisions (Cholesky appends or
             refactorisations with fixed hyperparameters in between).
@@ -86,6 +93,9 @@ class BayesSwarmPolicy:
             ``PSEUDO_AUTO[1]`` from there on. With N robots there are ~10·(N-1) of them, so
             above ~40 robots they outnumber the n_max observations and dominate a decision's
             cost; the cap trades exactness of g for speed (``docs/performance.md``).
+        noise_var_min: lower bound of the fitted noise variance σ_n² (normalised y). The
+            noise-free fields drive σ_n² to it; 1e-6 (the default) keeps K_y factorisable,
+            1e-4 is MATLAB fitrgp's floor (σ_n >= 1e-2·std(y)), measured in docs/results.md.
 
     Raises:
         ValueError: a parameter is out of range.
@@ -103,7 +113,7 @@ class BayesSwarmPolicy:
         seed: int = 0,
         robot: int = 0,
         n_robots: int = 1,
-        alpha: float = 0.4,
+        alpha: float | str = "auto",
         n_max: int = 400,
         refit_every: int = 4,
         n_rays: int = 64,
@@ -114,9 +124,22 @@ class BayesSwarmPolicy:
         near_radius_factor: float = 2.0,
         pseudo_max: int | str | None = "auto",
         mle_max_points: int | None = 150,
+        auto_rule: str = "role",
+        auto_lo: float = 0.0,
+        auto_hi: float = 1.0,
+        auto_gamma: float = 2.0,
+        auto_decoy: bool = True,
+        auto_decoy_radius_m: float | None = None,
+        auto_norm: bool = False,
+        auto_tabu: bool = True,
+        auto_local_w: float = 0.5,
+        noise_var_min: float = 1e-6,
     ) -> None:
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"'alpha' must be in [0, 1] (got {alpha!r})")
+        auto = alpha == "auto"
+        if not auto and not (
+            isinstance(alpha, int | float) and not isinstance(alpha, bool) and 0.0 <= alpha <= 1.0
+        ):
+            raise ValueError(f"'alpha' must be a number in [0, 1] or 'auto' (got {alpha!r})")
         if n_max < 16:
             raise ValueError(f"'n_max' must be >= 16 (got {n_max!r})")
         if n_rays < 4 or n_radii < 1 or grid_size < 2:
@@ -137,11 +160,29 @@ class BayesSwarmPolicy:
             raise ValueError(
                 f"'mle_max_points' must be an int >= 30 or None (got {mle_max_points!r})"
             )
+        if not (isinstance(noise_var_min, int | float) and 0.0 < noise_var_min <= 1.0):
+            raise ValueError(f"'noise_var_min' must be a number in (0, 1] (got {noise_var_min!r})")
         if not (motion.speed_mps > 0 and motion.sample_rate_hz > 0):
             raise ValueError(f"speed and sample rate must be > 0 (got {motion!r})")
         self.arena = arena
         self.motion = motion
-        self.alpha = float(alpha)
+        self.alpha: float | str = "auto" if auto else float(alpha)
+        self.auto_alpha: AdaptiveAlpha | None = (
+            AdaptiveAlpha(
+                rule=auto_rule,
+                lo=auto_lo,
+                hi=auto_hi,
+                gamma=auto_gamma,
+                decoy=auto_decoy,
+                decoy_radius_m=auto_decoy_radius_m,
+                norm=auto_norm,
+                tabu=auto_tabu,
+                local_w=auto_local_w,
+                epsilon_m=motion.epsilon_m,
+            )
+            if auto
+            else None
+        )
         self.n_max = int(n_max)
         self.refit_every = int(refit_every)
         self.seed = int(seed)
@@ -162,6 +203,7 @@ class BayesSwarmPolicy:
             prior_length_scale_m=prior_length_scale_m,
             mle_max_points=mle_max_points,
             warm_max_iter=None if mle_max_points is None else self.WARM_MAX_ITER,
+            noise_var_min=float(noise_var_min),
         )
         self._thinner = IncrementalThinner(self.n_max)
         self.x_star_: np.ndarray | None = None
@@ -194,6 +236,7 @@ class BayesSwarmPolicy:
             return Decision(waypoint=wp, expected_source=None, info={"first": 1.0})
         t0 = time.perf_counter()  # diagnostics only: never feeds a decision
         n_raw = X.shape[0]
+        X_raw = X
         # incremental: the cost follows n_max and the new rows, not the whole log
         keep = self._thinner.update(X, position, self.near_radius_factor * reach)
         if keep.size < n_raw:
@@ -208,14 +251,21 @@ class BayesSwarmPolicy:
         if self.pseudo_max is not None and P.shape[0] > self.pseudo_max:
             P = P[downsample(P, self.pseudo_max, position, self.near_radius_factor * reach)]
         vm = self.gp.with_pseudo_inputs(P)
+        if self.auto_alpha is not None:
+            choice = self.auto_alpha.choose(
+                self.gp, self.arena, x_star, position, X_raw, state.peer_segments
+            )
+            alpha, target = choice.alpha, choice.target
+        else:
+            choice, alpha, target = None, self.alpha, x_star
         phase = keyed_uniform(self.seed, "policy", self.name, state.robot, state.decision_index)
         res = maximize_acquisition(
             vm,
-            x_star,
+            target,
             position,
             reach,
             self.arena,
-            alpha=self.alpha,
+            alpha=alpha,
             min_step_m=self.sample_spacing_m,
             n_rays=self.n_rays,
             n_radii=self.n_radii,
@@ -239,5 +289,17 @@ class BayesSwarmPolicy:
             "length_scale": hp["length_scale"],
             "noise_var": hp["noise_var"],
             "step_m": float(math.hypot(*(res.waypoint - position))),
+            "alpha": res.alpha,
+            "dh": res.dh,
+            "dg": res.dg,
         }
+        if choice is not None:
+            info.update(
+                C=choice.coverage,
+                role=choice.role,
+                decoy=choice.decoy,
+                d_sample_m=choice.d_sample_m,
+                refuted=choice.refuted,
+                local=choice.local,
+            )
         return Decision(waypoint=res.waypoint, expected_source=x_star, info=info)

@@ -57,7 +57,7 @@ class MissionResult(BaseModel):
     scenario: str
     policy: str
     robots: int
-    alpha: float | None
+    alpha: float | str | None
     seed: int
     clock: str
     processes: int
@@ -102,6 +102,8 @@ class MissionResult(BaseModel):
     provenance: dict[str, Any] | None = None
     outages: list[dict[str, float]] = []
     status: Literal["complete", "aborted"] = "complete"
+    bound_s: float | None = None
+    noise_std: float | None = None
 
     def comparable(self) -> dict[str, Any]:
         """The fields that must repeat exactly for a seeded mission (``VARYING_FIELDS`` out)."""
@@ -143,6 +145,22 @@ def provenance(spec: MissionSpec, command: Sequence[str] | None = None) -> dict[
 
 def _float_or_none(x: Any) -> float | None:
     return float(x) if isinstance(x, int | float) and not isinstance(x, bool) else None
+
+
+def _alpha(x: Any) -> float | str | None:
+    """The α a mission ran with: a number, ``"auto"`` (the adaptive α), or None."""
+    return x if isinstance(x, str) else _float_or_none(x)
+
+
+def straight_line_bound_s(source: Any, start: Any, epsilon_m: float, speed_mps: float) -> float:
+    """(|source - start| - ε) / V: the earliest a robot starting at ``start`` can come within ε
+    of the source (a mission's bound is the least over its robots' starts).
+
+    The physical limit of a mission's completion time, whatever the policy; 0 when the start
+    is already within ε.
+    """
+    d = math.hypot(float(source[0]) - float(start[0]), float(source[1]) - float(start[1]))
+    return max(d - float(epsilon_m), 0.0) / float(speed_mps)
 
 
 def _finite_or_none(x: float) -> float | None:
@@ -193,7 +211,7 @@ def assemble_result(
         scenario=s.name,
         policy=s.policy.name,
         robots=n,
-        alpha=_float_or_none(policy_param(s, "alpha")),
+        alpha=_alpha(policy_param(s, "alpha")),
         seed=int(s.seed),
         clock=spec.clock,
         processes=int(processes),
@@ -242,4 +260,9 @@ def assemble_result(
         provenance=dict(provenance) if provenance is not None else None,
         outages=list(getattr(out, "outages", [])),
         status=out.status,
+        bound_s=min(
+            straight_line_bound_s(sim.source, start, s.mission.epsilon, s.robots.speed)
+            for start in {s.robots.start_of(i) for i in range(s.robots.count)}
+        ),
+        noise_std=float(s.field.noise_std),
     )

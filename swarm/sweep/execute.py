@@ -76,11 +76,16 @@ def mission_spec_for(run: RunSpec, scenario: Mapping[str, Any] | None = None):
     Raises:
         ScenarioError, ConfigError, PolicyError: a bad scenario, fault or policy parameter.
     """
+    from scenarios import load_scenario
     from scenarios.schema import Scenario
     from swarm.mission.spec import build_mission_spec
 
+    chosen: Any = run.scenario if scenario is None else Scenario.model_validate(scenario)
+    if run.noise_std is not None:  # a study factor: field.noise_std of the named scenario
+        base = load_scenario(chosen) if isinstance(chosen, str) else chosen
+        chosen = base.with_overrides(noise_std=run.noise_std)
     return build_mission_spec(
-        run.scenario if scenario is None else Scenario.model_validate(scenario),
+        chosen,
         robots=run.robots,
         alpha=run.alpha,
         policy=run.policy,
