@@ -9,14 +9,28 @@ Sweeps, figures and the robot runtime ask the registry instead of special-casing
 Every policy is built the same way (see :class:`agents.brain.policy.Policy`)::
 
     cls(arena, motion, *, seed=..., robot=..., n_robots=..., **params)
+
+Policies from outside the package need no registration here. :func:`get_policy` also resolves
+
+- an import path, ``"package.module:Class"``: the module is imported, the class checked and
+  registered under that path (so results and sweeps show it);
+- an installed entry point of group ``swarm.policies`` (``ENTRY_POINT_GROUP``), by its name,
+  loaded on first use; its value is ``package.module:Class`` or a :class:`PolicyInfo`.
+
+Either way the name travels in the scenario (``policy.name``), so every process of a mission
+(spawned workers, ``swarm agents`` elsewhere) resolves it the same way - if the package is
+importable there.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
+import importlib
 import inspect
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from importlib import metadata
 from typing import Any
 
 from agents.brain.baselines import ExhaustivePolicy, LevyWalkPolicy, PSOPolicy, RandomWalkPolicy
@@ -26,13 +40,19 @@ from agents.errors import PolicyError
 from transport.geometry import Arena
 
 __all__ = [
+    "ENTRY_POINT_GROUP",
     "POLICIES",
     "PolicyInfo",
+    "all_policies",
     "get_policy",
     "make_policy",
+    "policy_for_class",
     "policy_names",
     "register_policy",
 ]
+
+ENTRY_POINT_GROUP = "swarm.policies"
+"""The entry-point group third-party packages list their policies in (name = policy name)."""
 
 BUILD_ARGUMENTS = ("arena", "motion", "seed", "robot", "n_robots")
 """What the framework passes to every policy; everything else a constructor takes is a
@@ -50,6 +70,12 @@ class PolicyInfo:
         order: where it goes in tables and figures (smaller first).
         label_params: parameters whose values tell runs apart in a label (``α=0.1``).
         description: one line for ``swarm policies``.
+        origin: where it comes from: ``built-in`` (this package), ``registered``
+            (:func:`register_policy` from user code), ``entry-point`` (an installed package's
+            ``swarm.policies`` entry point) or ``import-path`` (``package.module:Class``).
+
+    Raises:
+        PolicyError: the class lacks a build argument or ``decide``.
     """
 
     name: str
@@ -58,6 +84,7 @@ class PolicyInfo:
     order: int = 100
     label_params: tuple[str, ...] = ()
     description: str = ""
+    origin: str = "registered"
     _defaults: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -78,6 +105,11 @@ class PolicyInfo:
             if n not in BUILD_ARGUMENTS and p.kind is not inspect.Parameter.VAR_KEYWORD
         }
         object.__setattr__(self, "_defaults", defaults)
+
+    @property
+    def third_party(self) -> bool:
+        """Whether it comes from outside this package (not a built-in)."""
+        return self.origin != "built-in"
 
     @property
     def params(self) -> dict[str, Any]:
@@ -132,6 +164,7 @@ for _info in (
         order=0,
         label_params=("alpha",),
         description="GP knowledge model; source seeking vs knowledge gain (Ghassemi 2019)",
+        origin="built-in",
     ),
     PolicyInfo(
         "exhaustive",
@@ -139,6 +172,7 @@ for _info in (
         "exhaustive",
         order=10,
         description="boustrophedon sweep of each robot's share of the arena",
+        origin="built-in",
     ),
     PolicyInfo(
         "pso",
@@ -146,6 +180,7 @@ for _info in (
         "PSO",
         order=20,
         description="particle-swarm source seeking over the shared observations",
+        origin="built-in",
     ),
     PolicyInfo(
         "levy-walk",
@@ -153,6 +188,7 @@ for _info in (
         "Lévy walk",
         order=30,
         description="truncated power-law flights",
+        origin="built-in",
     ),
     PolicyInfo(
         "random-walk",
@@ -160,27 +196,185 @@ for _info in (
         "random walk",
         order=40,
         description="correlated random walk",
+        origin="built-in",
     ),
 ):
     register_policy(_info)
 
 
 def policy_names() -> list[str]:
-    """The registered policy names, sorted."""
-    return sorted(POLICIES)
+    """The policy names known without an import path, sorted: the registered ones and the
+    installed entry points (not loaded)."""
+    return sorted(set(POLICIES) | set(_entry_points()))
 
 
 def get_policy(name: str) -> PolicyInfo:
-    """The registry entry of ``name``.
+    """The registry entry of ``name``: a registered name, an import path
+    ``package.module:Class``, or the name of an installed ``swarm.policies`` entry point.
+
+    An import path or an entry point is loaded on first use and registered (under the path, or
+    the entry point's name), so later calls find it at once.
 
     Raises:
-        PolicyError: unknown name (with a did-you-mean and the known names).
+        PolicyError: unknown name (with a did-you-mean and the known names); an import path or
+            entry point whose module cannot be imported, that has no such attribute, or whose
+            object is not a policy class (no ``decide``, a constructor without the build
+            arguments, no ``name``).
     """
     info = POLICIES.get(name)
-    if info is None:
-        close = difflib.get_close_matches(str(name), POLICIES, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise PolicyError(f"unknown policy {name!r}{hint}; known: {', '.join(policy_names())}")
+    if info is not None:
+        return info
+    if isinstance(name, str) and ":" in name:
+        obj = _import_object(name, f"policy {name!r}")
+        return register_policy(_policy_info(obj, name, "import-path"))
+    entry = _entry_points().get(name)
+    if entry is not None:
+        return register_policy(_entry_point_info(entry))
+    known = policy_names()
+    close = difflib.get_close_matches(str(name), known, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise PolicyError(
+        f"unknown policy {name!r}{hint}; known: {', '.join(known)} "
+        "(or an import path 'package.module:Class')"
+    )
+
+
+def policy_for_class(cls: type) -> PolicyInfo:
+    """The registry entry of a policy class: its own if it is registered, else a new one under
+    its import path ``module:QualName`` (which other processes import it by).
+
+    Raises:
+        PolicyError: ``cls`` is not a policy class.
+    """
+    for info in POLICIES.values():
+        if info.cls is cls:
+            return info
+    path = f"{getattr(cls, '__module__', '?')}:{getattr(cls, '__qualname__', '?')}"
+    return register_policy(_policy_info(cls, path, "import-path"))
+
+
+def all_policies() -> tuple[list[PolicyInfo], dict[str, PolicyError]]:
+    """Every policy available here, entry points loaded: ``(infos in the registry's order,
+    {entry-point name: why it could not be loaded})``. For ``swarm policies``.
+
+    An entry point named like a registered policy is reported as shadowed: the registered one
+    is the one a name resolves to.
+    """
+    broken: dict[str, PolicyError] = {}
+    for ep_name, entry in sorted(_entry_points().items()):
+        known = POLICIES.get(ep_name)
+        if known is not None and known.origin != "entry-point":
+            broken[ep_name] = PolicyError(
+                f"entry point {ep_name!r} of {_dist_name(entry)} is shadowed by the "
+                f"{known.origin} policy of that name"
+            )
+            continue
+        try:
+            get_policy(ep_name)
+        except PolicyError as exc:
+            broken[ep_name] = exc
+    infos = sorted(POLICIES.values(), key=lambda i: (i.order, i.name))
+    return infos, broken
+
+
+_ENTRY_POINTS: dict[str, metadata.EntryPoint] | None = None
+
+
+def _entry_points() -> dict[str, metadata.EntryPoint]:
+    """The installed ``swarm.policies`` entry points by name (read once per process)."""
+    global _ENTRY_POINTS
+    if _ENTRY_POINTS is None:
+        _ENTRY_POINTS = {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    return _ENTRY_POINTS
+
+
+def _dist_name(entry: metadata.EntryPoint) -> str:
+    dist = getattr(entry, "dist", None)
+    return f"package {dist.name!r}" if dist is not None else "an installed package"
+
+
+def _entry_point_info(entry: metadata.EntryPoint) -> PolicyInfo:
+    where = f"policy {entry.name!r} (entry point of {_dist_name(entry)})"
+    try:
+        obj = _import_object(entry.value, where)
+    except PolicyError as exc:
+        raise PolicyError(f"{exc}; fix or uninstall that package") from None
+    return _policy_info(obj, entry.name, "entry-point", where)
+
+
+def _import_object(path: str, label: str) -> Any:
+    """The object at ``package.module:Attr`` (``Attr`` may be dotted); ``label`` starts the
+    error messages (``policy 'pkg.mod:Cls'``).
+
+    Raises:
+        PolicyError: a malformed path, a module that cannot be imported, a missing attribute.
+    """
+    module_name, _, attr = str(path).partition(":")
+    if not _dotted(module_name) or not _dotted(attr):
+        raise PolicyError(
+            f"{label}: an import path must be 'package.module:Class' (got {str(path)!r})"
+        )
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        hint = (
+            "; is its package installed in this environment (pip install ...)?"
+            if exc.name and module_name.startswith(exc.name)
+            else ""
+        )
+        raise PolicyError(f"{label}: cannot import {module_name!r} ({exc}){hint}") from None
+    except Exception as exc:  # the module itself failed: a SyntaxError, an error at import
+        raise PolicyError(
+            f"{label}: importing {module_name!r} failed ({type(exc).__name__}: {exc})"
+        ) from None
+    obj: Any = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            names = [n for n in dir(obj) if not n.startswith("_")]
+            close = difflib.get_close_matches(part, names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            owner = module_name if obj is module else f"{module_name}:{obj.__qualname__}"
+            raise PolicyError(f"{label}: {owner!r} has no attribute {part!r}{hint}")
+        obj = getattr(obj, part)
+    return obj
+
+
+def _dotted(text: str) -> bool:
+    return bool(text) and all(p.isidentifier() for p in text.split("."))
+
+
+def _policy_info(obj: Any, name: str, origin: str, where: str | None = None) -> PolicyInfo:
+    """A :class:`PolicyInfo` named ``name`` for a class or a :class:`PolicyInfo` found by path.
+
+    Raises:
+        PolicyError: ``obj`` is not a class (or a PolicyInfo), or not a policy class.
+    """
+    where = where or f"policy {name!r}"
+    if isinstance(obj, PolicyInfo):
+        return dataclasses.replace(obj, name=name, origin=origin)
+    if not isinstance(obj, type):
+        raise PolicyError(
+            f"{where}: the object is a {type(obj).__name__}, not a class (a policy is a class "
+            f"built as cls({', '.join(BUILD_ARGUMENTS[:2])}, *, "
+            f"{', '.join(BUILD_ARGUMENTS[2:])}, **params) with a decide(state) method)"
+        )
+    own_name = getattr(obj, "name", None)
+    doc = inspect.getdoc(obj) or ""
+    try:
+        info = PolicyInfo(
+            name,
+            obj,
+            own_name if isinstance(own_name, str) and own_name else obj.__name__,
+            description=doc.splitlines()[0] if doc else "",
+            origin=origin,
+        )
+    except PolicyError as exc:  # the constructor's signature, or no decide
+        raise PolicyError(str(exc).replace(f"policy {name!r}", where, 1)) from None
+    if not isinstance(own_name, str) or not own_name:
+        raise PolicyError(
+            f"{where}: {obj.__qualname__} has no 'name' (a class attribute, a non-empty "
+            "string: the policy's name, which keys its random streams)"
+        )
     return info
 
 

@@ -52,6 +52,16 @@ Point = tuple[Finite, Finite]
 Name = Annotated[
     str, Field(strict=True, min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 ]
+PolicyName = Annotated[
+    str,
+    Field(
+        strict=True,
+        min_length=1,
+        max_length=200,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$",
+    ),
+]
+"""A registered policy name (``bayes-swarm``), or an import path ``package.module:Class``."""
 ParamValue = bool | int | float | str
 
 
@@ -151,7 +161,8 @@ class PolicySpec(_Model):
     """Which search policy the robots run, and its parameters.
 
     Attributes:
-        name: policy name (``bayes-swarm``, or a baseline; see ``swarm policies``).
+        name: policy name (``bayes-swarm``, a baseline, an installed third-party policy; see
+            ``swarm policies``), or an import path ``package.module:Class``.
         params: the policy's own parameters (``[policy.params]``), names to finite numbers,
             strings or booleans; checked against the policy when the mission is built
             (``swarm policies`` lists what each policy takes). Bayes-Swarm's exploitation
@@ -161,7 +172,7 @@ class PolicySpec(_Model):
     ``n_max`` directly under ``[policy]`` is read as ``policy.params.alpha`` / ``n_max``.
     """
 
-    name: Name = "bayes-swarm"
+    name: PolicyName = "bayes-swarm"
     params: dict[str, ParamValue] = Field(default_factory=dict)
 
     @model_validator(mode="before")
@@ -448,6 +459,12 @@ def _issue(err: Any) -> Issue:
             reason = f"must have at most {ctx['max_length']} items"
         return Issue(_path(loc), reason, value)
     if kind == "string_pattern_mismatch":
+        if tuple(loc[-2:]) == ("policy", "name"):
+            reason = (
+                "must be a policy name (letters, digits, '_', '.', '-') or an import path "
+                "'package.module:Class'"
+            )
+            return Issue(_path(loc), reason, value)
         return Issue(_path(loc), "must use letters, digits, '_', '.', '-' only", value)
     if kind == "string_too_short":
         return Issue(_path(loc), "must not be empty", value)

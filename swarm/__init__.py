@@ -25,6 +25,7 @@ _EXPORTS: dict[str, str] = {
     "Placement": "swarm.mission.placement",
     "RunFailed": "swarm.errors",
     "SpawnedWorkers": "swarm.mission.placement",
+    "WorkersOnHub": "swarm.mission.placement",
     "SwarmError": "swarm.errors",
     "SweepError": "swarm.errors",
     "UsageError": "swarm.errors",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -120,9 +121,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_policies(args: argparse.Namespace) -> int:
-    from agents.policies import POLICIES
+    from agents.policies import all_policies
 
-    infos = sorted(POLICIES.values(), key=lambda i: (i.order, i.name))
+    infos, broken = all_policies()
     if args.json:
         rows = [
             {
@@ -132,21 +133,30 @@ def cmd_policies(args: argparse.Namespace) -> int:
                 "class": f"{i.cls.__module__}:{i.cls.__qualname__}",
                 "knowledge_model": i.knowledge,
                 "params": i.params,
+                "origin": i.origin,
+                "third_party": i.third_party,
             }
             for i in infos
         ]
+        rows += [
+            {"name": name, "origin": "entry-point", "third_party": True, "error": str(exc)}
+            for name, exc in broken.items()
+        ]
         print(json.dumps(rows, default=str))
-        return 0
-    from rich.console import Console
-    from rich.table import Table
+    else:
+        from rich.console import Console
+        from rich.table import Table
 
-    t = Table(title="search policies (parameters go under \\[policy.params] or --param)")
-    for col in ("name", "description", "knowledge model", "parameters (default)"):
-        t.add_column(col)
-    for i in infos:
-        params = ", ".join(f"{k}={v}" for k, v in i.params.items())
-        t.add_row(i.name, i.description, i.knowledge, params or "—")
-    Console(width=160).print(t)
+        t = Table(title="search policies (parameters go under \\[policy.params] or --param)")
+        for col in ("name", "description", "knowledge model", "parameters (default)"):
+            t.add_column(col)
+        for i in infos:
+            params = ", ".join(f"{k}={v}" for k, v in i.params.items())
+            name = f"{i.name} [dim](third-party: {i.origin})[/]" if i.third_party else i.name
+            t.add_row(name, i.description, i.knowledge, params or "—")
+        Console(width=160).print(t)
+    for name, exc in broken.items():
+        print(f"warning: policy {name!r} not available: {exc}", file=sys.stderr)
     return 0
 
 

@@ -37,7 +37,10 @@ def _mission_options(p: argparse.ArgumentParser, *, count_flag: str = "--robots"
     p.add_argument(count_flag, dest="robots", type=POSITIVE_INT, help="swarm size")
     p.add_argument("--alpha", type=FRACTION, help="Bayes-Swarm exploitation weight in [0, 1]")
     p.add_argument("--seed", type=NONNEG_INT, help="mission seed (default: the scenario's)")
-    p.add_argument("--policy", help="search policy (see 'swarm policies')")
+    p.add_argument(
+        "--policy",
+        help="search policy: a name (see 'swarm policies') or an import path package.module:Class",
+    )
     p.add_argument("--t-max", dest="t_max", type=POSITIVE_FLOAT, help="mission time limit, s")
     p.add_argument(
         "--param",

@@ -258,7 +258,11 @@ def add_parsers(sub: Any) -> None:
     )
     p.add_argument("--quick", action="store_true", help="the study's small version (minutes)")
     p.add_argument("--scenario", help="scenario names or .toml paths, comma-separated")
-    p.add_argument("--policy", help="policy names, comma-separated (default bayes-swarm)")
+    p.add_argument(
+        "--policy",
+        help="policy names or import paths package.module:Class, comma-separated "
+        "(default bayes-swarm)",
+    )
     p.add_argument("--alpha", help="alphas: 0:1:0.1, 0,0.4 or 'default' (the scenario's)")
     p.add_argument("--robots", help="swarm sizes: 2,5,10 or 2:20:2 (default: the scenario's)")
     p.add_argument("--seeds", help="seeds: 0-9 or 0,3,7 (default 0)")

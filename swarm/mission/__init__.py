@@ -15,6 +15,7 @@ _EXPORTS: dict[str, str] = {
     "MissionSpec": "swarm.mission.spec",
     "Placement": "swarm.mission.placement",
     "SpawnedWorkers": "swarm.mission.placement",
+    "WorkersOnHub": "swarm.mission.placement",
     "assemble_result": "swarm.mission.result",
     "build_mission_spec": "swarm.mission.spec",
     "placement_for": "swarm.mission.placement",

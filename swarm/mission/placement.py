@@ -7,7 +7,9 @@ and the simulator, and leaves the robots to a :class:`Placement`:
 - :class:`SpawnedWorkers` — ``P`` spawned worker processes (never fork: see ``notes/zenoh.md``),
   each hosting a contiguous share of the robots on a client session of a loopback hub;
 - :class:`External` — the robots run elsewhere (``swarm agents`` on other machines); the runner
-  only waits for them on the bus it was given.
+  only waits for them on the bus it was given;
+- :class:`WorkersOnHub` — spawned workers as above, but on a hub that already runs (a test's
+  ``swarm_hub``, a ``swarm hub``): the runner and the workers are all its clients.
 
 A new placement (a cluster scheduler, containers) implements the four methods below; the runner
 does not change. The placement never changes a result: the virtual clock makes a seeded mission
@@ -33,6 +35,7 @@ __all__ = [
     "InProcess",
     "Placement",
     "SpawnedWorkers",
+    "WorkersOnHub",
     "placement_for",
     "split_robots",
 ]
@@ -212,7 +215,9 @@ class SpawnedWorkers(Placement):
         pin_one_blas_thread()  # the workers inherit the environment it sets
         ctx = mp.get_context("spawn")
         for ids, kw in self._shares(spec.scenario.robots.count):
-            connect = [loc for loc in bus.locators if not kw.get("tls") or loc.startswith("tls/")]
+            connect = [
+                loc for loc in self._endpoints(bus) if not kw.get("tls") or loc.startswith("tls/")
+            ]
             config = BusConfig.client(connect, **kw)
             proc = ctx.Process(
                 target=worker_main,
@@ -221,6 +226,10 @@ class SpawnedWorkers(Placement):
             )
             proc.start()
             self._procs.append(proc)
+
+    def _endpoints(self, bus: Bus) -> list[str]:
+        """Where the workers connect: the runner's hub session's locators."""
+        return list(bus.locators)
 
     def owners(self, n: int) -> dict[str, set[int]] | None:
         shares = self._shares(n)
@@ -240,6 +249,44 @@ class SpawnedWorkers(Placement):
             if proc.is_alive():
                 log.warning("worker %s did not exit; terminating", proc.pid)
                 proc.terminate()
+
+
+class WorkersOnHub(SpawnedWorkers):
+    """Spawned worker processes on a hub that already runs; the runner is a client of it too.
+
+    Like :class:`SpawnedWorkers` (contiguous shares, one client session per worker), but
+    nobody here listens: the runner's bus is ``BusConfig.client(endpoints)`` and every worker
+    connects to ``endpoints``. The hub outlives the mission and may be shared by others (each
+    run's keys live under its own run id).
+
+    Args:
+        endpoints: the hub's endpoint(s), e.g. ``"tcp/127.0.0.1:7447"``.
+        processes: how many workers.
+        grace_s: how long a part's token may be gone before it counts as dead (default: as
+            for parts across machines, long enough to ride out a restart of the hub).
+
+    Raises:
+        ValueError: ``processes`` < 1.
+        ConfigError: a malformed endpoint.
+    """
+
+    name = "workers-on-hub"
+    grace_s = DEFAULT_GRACE_S
+
+    def __init__(
+        self, endpoints: str | Sequence[str], processes: int, *, grace_s: float | None = None
+    ) -> None:
+        super().__init__(processes)
+        self._connect = [endpoints] if isinstance(endpoints, str) else list(endpoints)
+        self._client = BusConfig.client(self._connect)  # checks the endpoints now
+        if grace_s is not None:
+            self.grace_s = float(grace_s)
+
+    def bus_config(self) -> BusConfig:
+        return self._client
+
+    def _endpoints(self, bus: Bus) -> list[str]:
+        return list(self._connect)
 
 
 class External(Placement):

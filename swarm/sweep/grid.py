@@ -401,10 +401,13 @@ def run_key(
 def _takes_alpha(policy: str, listed: list[str] | None) -> bool:
     if listed is not None:
         return policy in listed
-    from agents.policies import POLICIES
+    from agents.errors import PolicyError
+    from agents.policies import get_policy
 
-    info = POLICIES.get(policy)
-    return info is not None and info.takes("alpha")
+    try:  # an import path or an entry point resolves here too
+        return get_policy(policy).takes("alpha")
+    except PolicyError:
+        return False
 
 
 def expand(sweep: Sweep | SweepGrid) -> list[RunSpec]:
