@@ -423,7 +423,9 @@ class HubProcess(SwarmProcess):
 
     Args:
         args: more ``swarm hub`` arguments (``--tls DIR``, ``--listen ...``).
-        endpoint: where to listen (default: port 0 on 127.0.0.1, the real port read back).
+        endpoint: where to listen (default: port 0 on 127.0.0.1, the real port read back,
+            unless ``args`` say where: ``--listen``, or ``--tls`` / ``--zenoh-config`` with
+            their own defaults).
         timeout_s: how long it may take to start listening.
         other keywords: as :class:`SwarmProcess`.
 
@@ -440,8 +442,10 @@ class HubProcess(SwarmProcess):
         **kw: Any,
     ) -> None:
         args = list(args)
-        if "--listen" not in args:
-            args = ["--listen", endpoint or "tcp/127.0.0.1:0", *args]
+        if endpoint is not None:
+            args = ["--listen", endpoint, *args]
+        elif not {"--listen", "--tls", "--zenoh-config"} & set(args):
+            args = ["--listen", "tcp/127.0.0.1:0", *args]
         self._timeout_s = timeout_s
         super().__init__(["hub", *args], name=kw.pop("name", "hub"), **kw)
         self.endpoint = self._listening()
@@ -467,8 +471,10 @@ class HubProcess(SwarmProcess):
         self.kill()
         time.sleep(delay_s)
         args = list(self.args)
-        i = args.index("--listen")
-        args[i + 1] = self.endpoint
+        if "--listen" in args:
+            args[args.index("--listen") + 1] = self.endpoint
+        else:
+            args += ["--listen", self.endpoint]
         self.args = args
         self.popen = self._start()
         self.endpoint = self._listening()

@@ -11,19 +11,11 @@ import pytest
 from PIL import Image
 
 from swarm.cli import main
-
-
-def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "swarm.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+from swarm.testing import run_swarm
 
 
 def test_run_json_prints_exactly_one_object(tmp_path: Path):
-    p = run_cli("run", "case2", "--robots", "5", "--seed", "0", "--json")
+    p = run_swarm("run", "case2", "--robots", "5", "--seed", "0", "--json")
     assert p.returncode == 0, p.stderr
     result = json.loads(p.stdout)  # exactly one JSON document: json.loads rejects extra data
     for key in (
@@ -56,7 +48,7 @@ def test_run_json_prints_exactly_one_object(tmp_path: Path):
 
 def test_run_out_and_plot_write_the_files(tmp_path: Path):
     out = tmp_path / "mission"
-    p = run_cli("run", "smoke", "--out", str(out), "--plot", "--quiet")
+    p = run_swarm("run", "smoke", "--out", str(out), "--plot", "--quiet")
     assert p.returncode == 0, p.stderr
     result = json.loads((out / "result.json").read_text())
     assert result["scenario"] == "smoke"
@@ -75,7 +67,7 @@ def test_run_out_and_plot_write_the_files(tmp_path: Path):
 
 def test_snapshot_at_writes_knowledge_over_time(tmp_path: Path):
     out = tmp_path / "mission"
-    p = run_cli("run", "smoke", "--out", str(out), "--plot", "--quiet", "--snapshot-at", "2,1")
+    p = run_swarm("run", "smoke", "--out", str(out), "--plot", "--quiet", "--snapshot-at", "2,1")
     assert p.returncode == 0, p.stderr
     snaps = json.loads((out / "snapshots.json").read_text())
     assert [s["t_s"] for s in snaps] == [1.0, 2.0]
@@ -115,7 +107,7 @@ def test_bad_input_is_one_line_and_exit_2(args, needle, capsys):
 
 
 def test_usage_errors_exit_2_from_the_console_script():
-    p = run_cli("run", "case2", "--clock", "sundial")
+    p = run_swarm("run", "case2", "--clock", "sundial")
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "usage" not in p.stderr
@@ -124,7 +116,7 @@ def test_usage_errors_exit_2_from_the_console_script():
 def test_malformed_toml_names_file_and_exits_2(tmp_path: Path):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\n[arena]\nbounds = [[0, 1], [0, 1]\n')
-    p = run_cli("run", str(bad))
+    p = run_swarm("run", str(bad))
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "bad.toml" in p.stderr and "Traceback" not in p.stderr
 
@@ -133,23 +125,23 @@ def test_invalid_field_value_names_field_and_value(tmp_path: Path):
     text = (Path(__file__).parents[2] / "scenarios" / "builtin" / "case2.toml").read_text()
     bad = tmp_path / "slow.toml"
     bad.write_text(text.replace("speed = 0.1", "speed = -0.1"))
-    p = run_cli("run", str(bad))
+    p = run_swarm("run", str(bad))
     assert p.returncode == 2
     assert "slow.toml" in p.stderr and "robots.speed" in p.stderr and "-0.1" in p.stderr
 
 
 def test_scenarios_list_and_show():
-    p = run_cli("scenarios", "--json")
+    p = run_swarm("scenarios", "--json")
     names = [s["name"] for s in json.loads(p.stdout)]
     assert {"case1", "case2", "case3", "case4"} <= set(names)
-    p = run_cli("scenarios", "show", "case4", "--json")
+    p = run_swarm("scenarios", "show", "case4", "--json")
     info = json.loads(p.stdout)
     assert len(info["local_maxima"]) == 5
     assert info["source"]["value"] == pytest.approx(1.40, abs=0.01)
 
 
 def test_policies_lists_bayes_swarm_and_baselines():
-    p = run_cli("policies")
+    p = run_swarm("policies")
     names = p.stdout.split()
     assert {"bayes-swarm", "random-walk", "levy-walk", "exhaustive", "pso"} <= set(names)
 
@@ -197,7 +189,7 @@ def _smoke_with(tmp_path: Path, name: str, old: str, new: str) -> str:
     ],
 )  # fmt: skip
 def test_expected_failures_are_one_error_line(tmp_path: Path, make_args, status, needle):
-    p = run_cli(*make_args(tmp_path), timeout=60)
+    p = run_swarm(*make_args(tmp_path), timeout=60)
     assert p.returncode == status, p.stderr
     lines = [line for line in p.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: "), p.stderr

@@ -5,23 +5,17 @@ from __future__ import annotations
 
 import asyncio
 import random
-import socket
 import struct
 
 import msgpack
 
 from swarm.mission.result import assemble_result
 from swarm.mission.runner import run_mission
+from swarm.testing import free_port
 from tests.swarm.conftest import make_spec
 from transport import keys
 from transport.bus import Bus, BusConfig
 from transport.errors import TransportError
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _garbage(rng: random.Random) -> bytes:
@@ -42,7 +36,7 @@ def _garbage(rng: random.Random) -> bytes:
 async def test_garbage_on_every_key_changes_nothing():
     clean = assemble_result(await run_mission(make_spec("case2", seed=4))).comparable()
 
-    port = _free_port()
+    port = free_port()
     spec = make_spec("case2", seed=4)
     run = spec.run
     targets = [
@@ -99,7 +93,7 @@ async def test_floods_of_forged_frames_cost_bounded_memory_and_change_nothing():
     from transport.framing import frame
 
     clean = assemble_result(await run_mission(make_spec("case2", seed=4))).comparable()
-    port = _free_port()
+    port = free_port()
     spec = make_spec("case2", seed=4)
     stop = asyncio.Event()
     sent = {"future": 0, "foreign": 0, "big": 0}

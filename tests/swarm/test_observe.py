@@ -4,10 +4,10 @@ message, and attaching it changes nothing."""
 from __future__ import annotations
 
 import asyncio
-import socket
 
 from swarm.mission import External, assemble_result, run_mission
 from swarm.mission.hosting import host_robots
+from swarm.testing import assert_same_result
 from tests.swarm.conftest import make_spec
 from transport import keys
 from transport.bus import Bus, BusConfig
@@ -16,36 +16,28 @@ from transport.messages import Leg, MissionEnd, Plan
 from transport.observe import MissionObserver
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-async def test_an_observer_sees_every_counted_message_and_changes_nothing():
+async def test_an_observer_sees_every_counted_message_and_changes_nothing(swarm_hub):
     spec = make_spec("case2", seed=2)
-    plain = assemble_result(await run_mission(make_spec("case2", seed=2))).comparable()
-    hub_at = [f"tcp/127.0.0.1:{_free_port()}"]
-    async with await Bus.open(BusConfig.hub(hub_at)) as hub:
-        endpoint = hub.locators
-        async with await Bus.open(BusConfig.client(endpoint)) as watcher:
-            observer = MissionObserver(watcher, spec.run)
-            seen: list[Counted] = []
+    plain = assemble_result(await run_mission(make_spec("case2", seed=2)))
+    endpoint = [swarm_hub]
+    async with await Bus.open(BusConfig.client(endpoint)) as watcher:
+        observer = MissionObserver(watcher, spec.run)
+        seen: list[Counted] = []
 
-            async def follow() -> None:
-                async for item in observer:
-                    seen.append(item)
+        async def follow() -> None:
+            async for item in observer:
+                seen.append(item)
 
-            follower = asyncio.ensure_future(follow())
-            async with await Bus.open(BusConfig.client(endpoint)) as agents_bus:
-                agents = asyncio.ensure_future(host_robots(agents_bus, spec, list(range(5))))
-                out = await asyncio.wait_for(
-                    run_mission(spec, External(BusConfig.client(endpoint))), 120
-                )
-                await asyncio.wait_for(agents, 30)
-            await asyncio.wait_for(follower, 10)
+        follower = asyncio.ensure_future(follow())
+        async with await Bus.open(BusConfig.client(endpoint)) as agents_bus:
+            agents = asyncio.ensure_future(host_robots(agents_bus, spec, list(range(5))))
+            out = await asyncio.wait_for(
+                run_mission(spec, External(BusConfig.client(endpoint))), 120
+            )
+            await asyncio.wait_for(agents, 30)
+        await asyncio.wait_for(follower, 10)
     result = assemble_result(out)
-    assert result.comparable() == plain  # following a mission changes nothing
+    assert_same_result(result, plain)  # following a mission changes nothing
     plans = [c for c in seen if isinstance(c.message, Plan)]
     legs = [c for c in seen if isinstance(c.message, Leg)]
     ends = [c for c in seen if isinstance(c.message, MissionEnd)]

@@ -11,9 +11,6 @@ import asyncio
 import json
 import multiprocessing
 import os
-import select
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -24,6 +21,7 @@ from cryptography.x509.oid import NameOID
 from swarm.certs import init_certs, load_roles, role_files
 from swarm.mission.result import assemble_result
 from swarm.mission.runner import run_mission_sync
+from swarm.testing import assert_same_result, run_swarm, start_hub
 from tests.swarm.conftest import make_spec
 from transport import keys
 from transport.access import access_control
@@ -45,60 +43,14 @@ def certs(tmp_path_factory) -> Path:
     return d
 
 
-def _cli(*args: str, cwd: Path | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "swarm.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=cwd,
-    )
-
-
-def _spawn(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "swarm.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-
-
-def _start_hub(*args: str, timeout_s: float = 20.0) -> tuple[subprocess.Popen, str]:
-    """A ``swarm hub`` process and the endpoint it reports (it listens on a free port)."""
-    proc = _spawn("hub", *args)
-    deadline = time.monotonic() + timeout_s
-    seen = []
-    while time.monotonic() < deadline:
-        ready, _, _ = select.select([proc.stderr], [], [], 0.2)
-        if ready:
-            line = proc.stderr.readline()
-            seen.append(line)
-            if "hub listening on " in line:
-                return proc, line.split("hub listening on ", 1)[1].split(",")[0].split()[0]
-        if proc.poll() is not None:
-            break
-    proc.kill()
-    raise AssertionError(f"the hub did not start: {''.join(seen)}{proc.stderr.read()}")
-
-
-def _stop(*procs: subprocess.Popen) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.terminate()
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=10)
-
-
 # -- the certificates -----------------------------------------------------------------------
 
 
 def test_certs_init_makes_a_ca_and_one_certificate_per_role(tmp_path: Path):
     d = tmp_path / "c"
-    p = _cli("certs", "init", str(d), "--agents", "0-4", "--agents", "5-9", "--host", "10.1.2.3")
+    p = run_swarm(
+        "certs", "init", str(d), "--agents", "0-4", "--agents", "5-9", "--host", "10.1.2.3"
+    )
     assert p.returncode == 0, p.stderr
     roles = json.loads((d / "roles.json").read_text())["roles"]
     assert roles["agents-0"] == {"kind": "agents", "robots": [0, 1, 2, 3, 4]}
@@ -119,9 +71,9 @@ def test_certs_init_makes_a_ca_and_one_certificate_per_role(tmp_path: Path):
             "10.1.2.3",
         }
         assert not cert.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
-    again = _cli("certs", "init", str(d), "--agents", "0-4")
+    again = run_swarm("certs", "init", str(d), "--agents", "0-4")
     assert again.returncode == 2 and "already holds a CA" in again.stderr
-    overlap = _cli("certs", "init", str(tmp_path / "o"), "--agents", "0-4", "--agents", "4-6")
+    overlap = run_swarm("certs", "init", str(tmp_path / "o"), "--agents", "0-4", "--agents", "4-6")
     assert overlap.returncode == 2 and "robot 4 is in two --agents groups" in overlap.stderr
 
 
@@ -292,44 +244,38 @@ def _forger(endpoint: str, certs: str, run: str, stop, out) -> None:
 
 
 @pytest.mark.timeout(120)
-def test_mission_over_tls_and_access_control_matches_one_process(certs: Path):
-    hub, endpoint = _start_hub("--tls", str(certs), "--listen", "tls/127.0.0.1:0")
+def test_mission_over_tls_and_access_control_matches_one_process(
+    certs: Path, spawn_hub, spawn_simulator, spawn_agents
+):
+    hub = spawn_hub("--tls", str(certs), "--listen", "tls/127.0.0.1:0")
     stop, out = SPAWN.Event(), SPAWN.Queue()
-    forger = SPAWN.Process(target=_forger, args=(endpoint, str(certs), RUN, stop, out))
-    procs = [hub]
+    forger = SPAWN.Process(target=_forger, args=(hub.endpoint, str(certs), RUN, stop, out))
     try:
         forger.start()
-        common = ["case2", "--seed", "2", "--run", RUN, "--connect", endpoint, "--tls", str(certs)]
-        sim = _spawn("sim", *common, "--json")
-        procs += [
-            sim,
-            _spawn("agents", *common, "--robots", "0-2"),
-            _spawn("agents", *common, "--robots", "3-4"),
+        tls = ["--tls", str(certs)]
+        sim = spawn_simulator(hub.endpoint, "case2", RUN, seed=2, args=tls)
+        agents = [
+            spawn_agents(hub.endpoint, "case2", RUN, robots="0-2", seed=2, args=tls),
+            spawn_agents(hub.endpoint, "case2", RUN, robots="3-4", seed=2, args=tls),
         ]
-        stdout, stderr = sim.communicate(timeout=90)
-        assert sim.returncode == 0, stderr
-        for p in procs[2:]:
-            p.wait(timeout=30)
-            assert p.returncode == 0, p.stderr.read()
+        assert sim.wait(90) == 0, sim.tail()
+        for p in agents:
+            assert p.wait(30) == 0, p.tail()
         stop.set()
         forged = out.get(timeout=30)
         forger.join(timeout=30)
     finally:
         stop.set()
-        _stop(*procs)
         if forger.is_alive():
             forger.kill()
     assert forged["sent"] > 0 and forged["heard"] > 0  # it followed the radio, and tried
-    remote = json.loads(stdout)
-    local = assemble_result(run_mission_sync(make_spec("case2", seed=2))).comparable()
-    local = json.loads(json.dumps(local))  # tuples -> lists, as in the JSON
-    remote = {k: v for k, v in remote.items() if k in local}
-    assert remote == local
-    assert remote["messages_malformed"] == 0
+    remote = sim.result()
+    assert_same_result(remote, assemble_result(run_mission_sync(make_spec("case2", seed=2))))
+    assert remote.messages_malformed == 0
 
 
 def test_run_processes_over_tls_matches_one_process(certs: Path):
-    p = _cli(
+    p = run_swarm(
         "run",
         "case2",
         "--seed",
@@ -345,22 +291,20 @@ def test_run_processes_over_tls_matches_one_process(certs: Path):
     assert p.returncode == 0, p.stderr
     assert "tls/127.0.0.1:" in p.stderr
     remote = json.loads(p.stdout)
-    local = json.loads(
-        json.dumps(assemble_result(run_mission_sync(make_spec("case2", seed=2))).comparable())
-    )
     assert remote["processes"] == 2
-    remote = {k: v for k, v in remote.items() if k in local}
-    assert remote == local
+    assert_same_result(remote, assemble_result(run_mission_sync(make_spec("case2", seed=2))))
 
 
 def test_run_with_tls_checks_the_roles_fit_the_mission(certs: Path):
-    p = _cli("run", "case2", "--processes", "3", "--tls", str(certs), "--dry-run")
+    p = run_swarm("run", "case2", "--processes", "3", "--tls", str(certs), "--dry-run")
     assert p.returncode == 2 and "give --processes 2" in p.stderr
-    p = _cli("run", "case2", "--robots", "6", "--processes", "2", "--tls", str(certs), "--dry-run")
+    p = run_swarm(
+        "run", "case2", "--robots", "6", "--processes", "2", "--tls", str(certs), "--dry-run"
+    )
     assert p.returncode == 2 and "must host robots 0-5" in p.stderr
-    p = _cli("run", "case2", "--tls", str(certs), "--dry-run")
+    p = run_swarm("run", "case2", "--tls", str(certs), "--dry-run")
     assert p.returncode == 2 and "give --processes P" in p.stderr
-    p = _cli(
+    p = run_swarm(
         "agents",
         "case2",
         "--connect",
@@ -373,7 +317,7 @@ def test_run_with_tls_checks_the_roles_fit_the_mission(certs: Path):
         str(certs),
     )
     assert p.returncode == 2 and "hosts exactly robots 0-3" in p.stderr
-    p = _cli(
+    p = run_swarm(
         "agents",
         "case2",
         "--connect",
@@ -412,13 +356,13 @@ def test_loopback_endpoints(endpoint: str, loopback: bool):
 
 
 def test_listening_beyond_loopback_without_tls_needs_insecure():
-    p = _cli("hub", "--listen", "tcp/0.0.0.0:7447")
+    p = run_swarm("hub", "--listen", "tcp/0.0.0.0:7447")
     assert p.returncode == 2
     assert p.stderr.startswith("error: listening on 'tcp/0.0.0.0:7447' without TLS")
     assert len(p.stderr.strip().splitlines()) == 1
-    hub, endpoint = _start_hub("--listen", "tcp/0.0.0.0:0", "--insecure")
-    _stop(hub)
-    assert endpoint.startswith("tcp/")
+    hub = start_hub("--listen", "tcp/0.0.0.0:0", "--insecure")
+    hub.stop()
+    assert hub.endpoint.startswith("tcp/")
 
 
 def test_tls_options_are_checked_before_zenoh(certs: Path, tmp_path: Path):
@@ -436,7 +380,7 @@ def test_tls_options_are_checked_before_zenoh(certs: Path, tmp_path: Path):
     wide.write_text('{listen: {endpoints: ["tcp/0.0.0.0:0"]}}')
     with pytest.raises(ConfigError, match="without TLS"):
         BusConfig.hub([], zenoh_config=wide)  # a file's endpoints are checked like ours
-    p = _cli("hub", "--zenoh-config", str(bad))
+    p = run_swarm("hub", "--zenoh-config", str(bad))
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "bad.json5" in p.stderr
 
 
@@ -476,9 +420,9 @@ async def test_zenoh_config_file_with_user_password_and_listen_endpoint(tmp_path
             with pytest.raises(BusError):
                 await Bus.open(config)
     # `swarm hub --zenoh-config FILE` listens where the file says (no default endpoint added).
-    proc, endpoint = _start_hub("--zenoh-config", str(router))
-    _stop(proc)
-    assert endpoint.startswith("tcp/127.0.0.1:") and not endpoint.endswith(":7447")
+    proc = start_hub("--zenoh-config", str(router))
+    proc.stop()
+    assert proc.endpoint.startswith("tcp/127.0.0.1:") and not proc.endpoint.endswith(":7447")
 
 
 def test_access_control_names_every_role_once():
