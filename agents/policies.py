@@ -354,8 +354,8 @@ def _policy_info(obj: Any, name: str, origin: str, where: str | None = None) -> 
         return dataclasses.replace(obj, name=name, origin=origin)
     if not isinstance(obj, type):
         raise PolicyError(
-            f"{where}: the object is a {type(obj).__name__}, not a class (a policy is a class "
-            f"built as cls({', '.join(BUILD_ARGUMENTS[:2])}, *, "
+            f"{where}: expected a class, got a value of type {type(obj).__name__!r} (a policy "
+            f"is a class built as cls({', '.join(BUILD_ARGUMENTS[:2])}, *, "
             f"{', '.join(BUILD_ARGUMENTS[2:])}, **params) with a decide(state) method)"
         )
     own_name = getattr(obj, "name", None)

@@ -138,9 +138,11 @@ def cmd_policies(args: argparse.Namespace) -> int:
             }
             for i in infos
         ]
+        listed = {i.name for i in infos}  # a shadowed entry point is only warned about
         rows += [
             {"name": name, "origin": "entry-point", "third_party": True, "error": str(exc)}
             for name, exc in broken.items()
+            if name not in listed
         ]
         print(json.dumps(rows, default=str))
     else:

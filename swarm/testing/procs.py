@@ -487,9 +487,18 @@ def start_hub(*args: str, endpoint: str | None = None, **kw: Any) -> HubProcess:
 
 
 def run_swarm(
-    *args: str, timeout: float = 120.0, cwd: str | os.PathLike[str] | None = None
+    *args: str,
+    timeout: float = 120.0,
+    cwd: str | os.PathLike[str] | None = None,
+    env: Mapping[str, str] | None = None,
 ) -> subprocess.CompletedProcess:
     """Run one ``swarm`` command in a new interpreter to its end, capturing its output.
+
+    Args:
+        args: the command's arguments (``"run", "smoke", "--json"``).
+        timeout: wall-time limit, seconds.
+        cwd: the working directory.
+        env: variables set on top of :func:`swarm_env`'s environment.
 
     Returns:
         The completed process (``returncode``, ``stdout``, ``stderr`` as text).
@@ -503,7 +512,7 @@ def run_swarm(
         text=True,
         timeout=timeout,
         cwd=cwd,
-        env=swarm_env(),
+        env=swarm_env(env),
     )
 
 
