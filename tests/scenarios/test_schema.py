@@ -108,7 +108,7 @@ def test_dotted_updates() -> None:
         ({"robots": 0}, "case4 (overrides): robots.count: must be >= 1 (got 0)"),
         ({"seed": -1}, "case4 (overrides): seed: must be >= 0 (got -1)"),
         ({"t_max": 0.0}, "case4 (overrides): mission.t_max: must be > 0 (got 0.0)"),
-        ({"policy": "bad name"}, "case4 (overrides): policy.name: must use letters"),
+        ({"policy": "bad name"}, "case4 (overrides): policy.name: must be a policy name"),
         ({"params": {"k": [1]}}, "case4 (overrides): policy.params.k: must be a number"),
         (
             {"updates": {"robots.sped": 1.0}},
