@@ -52,7 +52,8 @@ def default_out_dir(spec: MissionSpec, root: Path = Path("runs")) -> Path:
     """
     s = spec.scenario
     suffix = spec.run.rsplit("-", 1)[-1]
-    return root / f"{s.name}-{s.policy.name}-n{s.robots.count}-seed{s.seed}-{suffix}"
+    policy = s.policy.name.replace(":", "_")  # an import path: no ':' in a folder name
+    return root / f"{s.name}-{policy}-n{s.robots.count}-seed{s.seed}-{suffix}"
 
 
 def _ours(name: str) -> bool:
