@@ -240,16 +240,21 @@ def get_policy(name: str) -> PolicyInfo:
 
 
 def policy_for_class(cls: type) -> PolicyInfo:
-    """The registry entry of a policy class: its own if it is registered, else a new one under
-    its import path ``module:QualName`` (which other processes import it by).
+    """The registry entry of a policy class: a built-in's or a :func:`register_policy`'d one's
+    own, else the one under its import path ``module:QualName`` (which other processes import
+    it by), registered if need be - whatever entry points name it, so the name does not depend
+    on what was looked up before.
 
     Raises:
         PolicyError: ``cls`` is not a policy class.
     """
     for info in POLICIES.values():
-        if info.cls is cls:
+        if info.cls is cls and info.origin in ("built-in", "registered"):
             return info
     path = f"{getattr(cls, '__module__', '?')}:{getattr(cls, '__qualname__', '?')}"
+    known = POLICIES.get(path)
+    if known is not None and known.cls is cls:
+        return known
     return register_policy(_policy_info(cls, path, "import-path"))
 
 

@@ -68,6 +68,7 @@ async def test_it_is_deterministic_across_placements(mission, swarm_hub):
     here = await mission("smoke", seed=3, policy=GradientPolicy)
     spawned = await mission("smoke", seed=3, policy=GradientPolicy, processes=2)
     on_hub = await mission("smoke", seed=3, policy=GradientPolicy, processes=2, hub=swarm_hub)
+    assert here.policy == PATH  # a class is named by its import path
     assert (spawned.processes, on_hub.processes, on_hub.placement) == (2, 2, "workers-on-hub")
     assert_same_result(here, spawned)
     assert_same_result(here, on_hub)
