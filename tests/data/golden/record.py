@@ -43,6 +43,7 @@ VOLATILE = {
     "run_id",
     "endpoints",
     "placement",
+    "provenance",  # the command line and the checkout it ran from
 }
 
 
