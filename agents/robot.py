@@ -43,6 +43,7 @@ from transport.errors import DecodeError
 from transport.faults import FaultConfig, FaultInjector
 from transport.geometry import Segment, Track, leg_samples
 from transport.messages import (
+    MAX_DECISION_ROWS,  # decision-log rows a robot keeps (decisions.csv)
     MAX_EVENTS,  # message-log rows a robot keeps (messages.csv)
     FieldQuery,
     FieldReading,
@@ -100,6 +101,7 @@ class RobotStats:
     field_errors: int = 0
     gain_sum: float = 0.0  # knowledge-gain term g of the chosen waypoints (decisions after Alg. 1)
     gain_count: int = 0
+    decision_log: list[tuple[float, ...]] = field(default_factory=list)  # DECISION_COLUMNS rows
 
 
 class Robot:
@@ -466,4 +468,25 @@ class Robot:
         n = float(np.linalg.norm(step))
         if n > reach:
             wp = self.position + step * (reach / n)
+        if len(self.stats.decision_log) < MAX_DECISION_ROWS:
+            self.stats.decision_log.append(self._decision_row(state, decision, wp))
         return wp
+
+    def _decision_row(self, state: DecisionState, decision: Any, wp: np.ndarray) -> tuple:
+        """One row of the decision log (``DECISION_COLUMNS``); diagnostics only."""
+        info = decision.info
+        star = decision.expected_source
+        sx, sy = (math.nan, math.nan) if star is None else (float(star[0]), float(star[1]))
+        alpha = info.get("alpha", getattr(self.policy, "alpha", math.nan))
+
+        def num(v: Any) -> float:
+            v = math.nan if v is None else float(v)
+            return v if math.isfinite(v) else math.nan
+
+        if state.decision_index == 0:
+            g = h = math.nan  # Alg. 1's fan-out has no acquisition
+        else:
+            g, h = num(info.get("g")), num(info.get("h"))
+        x, y = (float(v) for v in state.position)
+        return (state.t, float(state.decision_index), x, y, float(wp[0]), float(wp[1]),
+                num(sx), num(sy), g, h, num(alpha))  # fmt: skip

@@ -41,8 +41,10 @@ from transport.geometry import Arena, Bounds
 from transport.keys import validate_run_id
 
 __all__ = [
+    "DECISION_COLUMNS",
     "EVENT_COLUMNS",
     "MAX_BATCH",
+    "MAX_DECISION_ROWS",
     "MAX_EVENTS",
     "MAX_GRID",
     "MAX_POINTS",
@@ -448,7 +450,50 @@ def _peer_plans(value: Any) -> np.ndarray:
     return _finite(arr)
 
 
+MAX_DECISION_ROWS = 20_000
+"""Most rows of :attr:`RobotReport.decision_log` (the robot keeps the first ones)."""
+DECISION_COLUMNS = (
+    "t_s",
+    "decision",
+    "x_m",
+    "y_m",
+    "waypoint_x_m",
+    "waypoint_y_m",
+    "x_star_x_m",
+    "x_star_y_m",
+    "g",
+    "h",
+    "alpha",
+)
+"""Columns of :attr:`RobotReport.decision_log`, one row per decision: time, decision index,
+position, the waypoint chosen (clipped to the arena and the reach), x̄* (the expected source), the
+knowledge-gain and source-seeking terms g and h of the chosen waypoint and the α in effect. NaN
+where the policy gives no such value (Alg. 1's first decision, baselines without g or x̄*)."""
+
+
+def _decision_log(value: Any) -> np.ndarray:
+    if isinstance(value, list | tuple) and len(value) > MAX_DECISION_ROWS:
+        raise ValueError(f"must hold at most {MAX_DECISION_ROWS} rows (got {len(value)})")
+    arr = _float_array(value)
+    if arr.size == 0:
+        arr = np.empty((0, len(DECISION_COLUMNS)))
+        arr.setflags(write=False)
+    if arr.ndim != 2 or arr.shape[1] != len(DECISION_COLUMNS):
+        raise ValueError(f"must have shape (n, {len(DECISION_COLUMNS)}) (got {arr.shape})")
+    if arr.shape[0] > MAX_DECISION_ROWS:
+        raise ValueError(f"must hold at most {MAX_DECISION_ROWS} rows (got {arr.shape[0]})")
+    # NaN marks a value the policy does not give; infinities are refused.
+    if np.isinf(arr).any():
+        raise ValueError("must not hold infinities (NaN marks a missing value)")
+    if arr.shape[0] and not np.isfinite(arr[:, :6]).all():
+        raise ValueError("t_s, decision, position and waypoint must be finite")
+    return arr
+
+
+_NO_DECISIONS = np.empty((0, len(DECISION_COLUMNS)))
+_NO_DECISIONS.setflags(write=False)
 Events = Annotated[np.ndarray, BeforeValidator(_events)]
+DecisionLog = Annotated[np.ndarray, BeforeValidator(_decision_log)]
 PeerPlans = Annotated[np.ndarray, BeforeValidator(_peer_plans)]
 Seconds = Annotated[float, Strict(), Field(allow_inf_nan=False, ge=0.0)]
 DecisionTimes = Annotated[np.ndarray, BeforeValidator(_vector(MAX_DECISIONS))]
@@ -477,6 +522,8 @@ class RobotReport(Message):
         n_obs, n_own_obs: observations known, and how many are its own.
         position: where it is.
         peer_plans: the peers' planned segments it holds, rows ``(peer, sx, sy, ex, ey)``.
+        decision_log: one row per decision (columns :data:`DECISION_COLUMNS`; empty from a
+            robot that predates it): what the viewer and ``decisions.csv`` show.
     """
 
     decisions: Count
@@ -499,6 +546,7 @@ class RobotReport(Message):
     n_own_obs: Count
     position: Point
     peer_plans: PeerPlans
+    decision_log: DecisionLog = _NO_DECISIONS
 
     @field_validator("dropped")
     @classmethod
