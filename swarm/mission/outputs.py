@@ -1,5 +1,5 @@
 """Files a mission writes with ``--out DIR``: result.json, scenario.toml, legs.csv, messages.csv,
-snapshots.json (with ``--snapshot-at``), figures.
+decisions.csv, knowledge.npz, snapshots.json (with ``--snapshot-at``), figures.
 
 A run folder holds one run: :func:`check_out_dir` refuses a non-empty folder (unless forced) and
 one that cannot be written, before the mission starts; :func:`clear_out_dir` removes an earlier
@@ -12,21 +12,25 @@ from __future__ import annotations
 import csv
 import fnmatch
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from swarm.errors import OutputError
 from swarm.mission.result import MissionResult
 from swarm.mission.runner import MissionOutcome
 from swarm.mission.spec import MissionSpec
-from transport.messages import EVENT_COLUMNS
+from transport.messages import DECISION_COLUMNS, EVENT_COLUMNS
 
 __all__ = [
     "OUR_FILES",
     "check_out_dir",
     "clear_out_dir",
     "default_out_dir",
+    "knowledge_frames",
     "snapshot_summary",
     "write_outputs",
 ]
@@ -36,6 +40,8 @@ OUR_FILES = (
     "scenario.toml",
     "legs.csv",
     "messages.csv",
+    "decisions.csv",
+    "knowledge.npz",
     "snapshots.json",
     "snapshot.png",
     "snapshot_t*.png",
@@ -118,6 +124,9 @@ def clear_out_dir(out: Path) -> list[Path]:
 
 LEG_COLUMNS = ["robot", "leg", "t_start_s", "t_end_s", "x0_m", "y0_m", "x1_m", "y1_m"]
 MESSAGE_COLUMNS = list(EVENT_COLUMNS)
+DECISIONS_COLUMNS = ["robot", *DECISION_COLUMNS]
+KNOWLEDGE_ROBOTS = 16
+"""knowledge.npz keeps the maps of this many robots (the lowest ids, and the finder)."""
 
 
 def write_outputs(
@@ -164,6 +173,21 @@ def write_outputs(
             w.writerow(["" if v is None else v for v in row])
     written.append(path)
 
+    path = out_dir / "decisions.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(DECISIONS_COLUMNS)
+        for robot, rep in sorted(out.reports.items()):
+            for row in rep.decision_log.tolist():
+                w.writerow([robot, *("" if math.isnan(v) else repr(v) for v in row)])
+    written.append(path)
+
+    frames = knowledge_frames(out)
+    if frames:
+        path = out_dir / "knowledge.npz"
+        _write_knowledge(path, frames, out.spec.scenario.arena.bounds)
+        written.append(path)
+
     if out.snapshots:
         path = out_dir / "snapshots.json"
         path.write_text(json.dumps(snapshot_summary(out), indent=2) + "\n")
@@ -172,6 +196,39 @@ def write_outputs(
     if plot:
         written.extend(_figures(out, out_dir))
     return written
+
+
+def knowledge_frames(
+    out: MissionOutcome, max_robots: int = KNOWLEDGE_ROBOTS
+) -> list[tuple[float, int, np.ndarray, np.ndarray]]:
+    """The robots' knowledge maps a mission has, as ``(t, robot, mean, std)`` in time order:
+    each snapshot (``--snapshot-at``), then the end. Only the lowest ``max_robots`` ids and the
+    finder are kept (what knowledge.npz and the viewer show)."""
+    t_end = float(out.end.t_end) if out.end is not None else float(out.simulator.t_max)
+    moments = [*sorted(out.snapshots.items()), (t_end, out.knowledge)]
+    ids = sorted({i for _t, replies in moments for i in replies})
+    keep = set(ids[:max_robots])
+    if out.end is not None and out.end.robot is not None:
+        keep.add(out.end.robot)
+    return [
+        (float(t), i, np.asarray(k.mean), np.asarray(k.std))
+        for t, replies in moments
+        for i, k in sorted(replies.items())
+        if i in keep
+    ]
+
+
+def _write_knowledge(path: Path, frames: list, bounds) -> None:
+    """knowledge.npz: ``t`` and ``robot`` (one entry per map), ``mean`` and ``std`` (float32,
+    (maps, ny, nx)) and the arena ``bounds`` the grids span (first and last nodes)."""
+    np.savez_compressed(
+        path,
+        t=np.array([f[0] for f in frames], dtype=float),
+        robot=np.array([f[1] for f in frames], dtype=np.int64),
+        mean=np.stack([f[2] for f in frames]).astype(np.float32),
+        std=np.stack([f[3] for f in frames]).astype(np.float32),
+        bounds=np.asarray(bounds, dtype=float),
+    )
 
 
 def snapshot_summary(out: MissionOutcome) -> list[dict]:

@@ -90,6 +90,7 @@ async def run_mission(
     join_timeout_s: float = 120.0,
     on_start: StartFn | None = None,
     parallel: bool = True,
+    on_bus: Callable[[Bus], Any] | None = None,
 ) -> MissionOutcome:
     """Run one mission and return its outcome.
 
@@ -105,6 +106,8 @@ async def run_mission(
         parallel: with a radio latency, let the clock run robots that cannot owe each other a
             frame at once (False: the same schedule one at a time - the reference; the result
             is the same either way).
+        on_bus: called with the mission's bus once it is open, before anything of the mission
+            runs there: a read-only follower (``swarm run --view``) subscribes from it.
 
     Raises:
         PartLost: a robot never joined (naming it), a worker died before its robots joined, or
@@ -120,6 +123,8 @@ async def run_mission(
         endpoints = list(bus.locators or bus.config.connect)
         if on_start is not None:
             on_start(spec.run, endpoints)
+        if on_bus is not None:
+            on_bus(bus)
         wall = spec.clock == "wall"
         host = ClockHost(
             bus, spec.run, spec.clock, speed=spec.speed,
