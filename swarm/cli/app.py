@@ -15,7 +15,7 @@ import os
 import sys
 from typing import NoReturn
 
-from swarm.cli import info, mission, sweep
+from swarm.cli import info, mission, sweep, view
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_RUN_FAILED", "build_parser", "main"]
 
@@ -26,7 +26,7 @@ EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 EXIT_BROKEN_PIPE = 141
 
-COMMANDS = {**mission.COMMANDS, **info.COMMANDS, **sweep.COMMANDS}
+COMMANDS = {**mission.COMMANDS, **info.COMMANDS, **sweep.COMMANDS, **view.COMMANDS}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_parsers(sub)
     info.add_parsers(sub)
     sweep.add_parsers(sub)
+    view.add_parsers(sub)
     return parser
 
 

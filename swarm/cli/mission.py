@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from swarm.cli import security
+from swarm.cli import security, view
 from swarm.cli.argtypes import (
     FRACTION,
     ID_RANGE,
@@ -96,6 +96,7 @@ def add_parsers(sub: Any) -> None:
     _snapshot_option(run)
     run.add_argument("--json", action="store_true", help="print the result as one JSON object")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    view.add_view_options(run)
     run.add_argument(
         "--dry-run",
         dest="dry_run",
@@ -348,9 +349,33 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 0
     where = placement if placement is not None else args.processes
     progress, update = _progress_bar(spec.scenario.mission.t_max, not args.quiet)
+    if view.wants_view(args):
+        return _run_viewed(spec, where, args, out_dir, progress, update)
     with progress:
         outcome = run_async(run_mission(spec, where, progress=update, on_start=_announce))
     return _finish(outcome, args, out_dir)
+
+
+def _run_viewed(spec, where, args: argparse.Namespace, out_dir, progress, update) -> int:
+    """``swarm run --view`` / ``--record``: the viewer fed from this process (docs/viewing.md)."""
+    from swarm.view.session import run_viewed
+
+    options = view.sink_options(args)
+    with progress:
+        outcome, viewer = run_async(
+            run_viewed(
+                spec,
+                where,
+                sink_options=options,
+                on_open=view.announce,
+                progress=update,
+                on_start=_announce,
+            )
+        )
+    try:
+        return _finish(outcome, args, out_dir)
+    finally:
+        view.keep_serving(viewer, args)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:

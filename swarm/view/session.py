@@ -14,6 +14,7 @@ Attaching never changes a result: the follower only subscribes and, after the en
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +32,16 @@ from swarm.view.sources import (
 __all__ = ["attach", "replay", "run_viewed"]
 
 
-def _open(setup: Any, focus: list[int], **sink_options: Any) -> tuple[Viewer, MissionView]:
+OnOpen = Callable[[Viewer], None]
+
+
+def _open(
+    setup: Any, focus: list[int], on_open: OnOpen | None, **sink_options: Any
+) -> tuple[Viewer, MissionView]:
     bp = blueprint(setup.n_robots, focus, title=setup.title)
     viewer = open_recording(setup.run, blueprint=bp, **sink_options)
+    if on_open is not None:
+        on_open(viewer)
     viewer.rec.send_recording_name(setup.title)
     view = MissionView(viewer.rec, setup)
     view.start()
@@ -41,7 +49,12 @@ def _open(setup: Any, focus: list[int], **sink_options: Any) -> tuple[Viewer, Mi
 
 
 async def run_viewed(
-    spec: Any, placement: Any = 0, *, sink_options: dict[str, Any], **run_kw: Any
+    spec: Any,
+    placement: Any = 0,
+    *,
+    sink_options: dict[str, Any],
+    on_open: OnOpen | None = None,
+    **run_kw: Any,
 ) -> tuple[Any, Viewer]:
     """Run ``spec`` with a viewer fed from this process; returns ``(outcome, viewer)``.
 
@@ -50,12 +63,13 @@ async def run_viewed(
         placement: as for :func:`swarm.mission.runner.run_mission`.
         sink_options: :func:`swarm.view.sinks.open_recording`'s options (record, serve,
             native, ports).
+        on_open: called with the viewer once it is open (to print its address).
         run_kw: passed to ``run_mission`` (progress, on_start, ...).
     """
     from swarm.mission.runner import run_mission
 
     setup = view_setup(spec.scenario, spec.run)
-    viewer, view = _open(setup, [], **sink_options)
+    viewer, view = _open(setup, [], on_open, **sink_options)
     sources: list[LiveSource] = []
     tasks: list[asyncio.Future] = []
 
@@ -88,6 +102,7 @@ async def attach(
     sink_options: dict[str, Any],
     bus_config: Any = None,
     ask_robots: bool = True,
+    on_open: OnOpen | None = None,
 ) -> tuple[Viewer, dict[str, int]]:
     """Follow run ``run`` through a hub until its end, then ask its robots for their reports
     and knowledge; returns ``(viewer, counts seen)``.
@@ -99,11 +114,12 @@ async def attach(
         sink_options: where the recording goes.
         bus_config: a ready client configuration (TLS), else a plain client of ``endpoints``.
         ask_robots: query the robots after the end (their decisions, drops, knowledge).
+        on_open: called with the viewer once it is open.
     """
     from transport.bus import Bus, BusConfig
 
     setup = view_setup(scenario, run)
-    viewer, view = _open(setup, [], **sink_options)
+    viewer, view = _open(setup, [], on_open, **sink_options)
     async with await Bus.open(bus_config or BusConfig.client(endpoints)) as bus:
         source = LiveSource(view, bus, run)
         try:
@@ -118,7 +134,9 @@ async def attach(
     return viewer, seen
 
 
-def replay(folder: Path, *, sink_options: dict[str, Any]) -> tuple[Viewer, dict[str, int]]:
+def replay(
+    folder: Path, *, sink_options: dict[str, Any], on_open: OnOpen | None = None
+) -> tuple[Viewer, dict[str, int]]:
     """Replay the run in ``folder``; returns ``(viewer, counts logged)``.
 
     Raises:
@@ -127,6 +145,6 @@ def replay(folder: Path, *, sink_options: dict[str, Any]) -> tuple[Viewer, dict[
     scenario, result = load_run(folder)
     setup = view_setup(scenario, str(result.get("run_id") or scenario.name))
     focus = [result["found_by"]] if result.get("found_by") is not None else []
-    viewer, view = _open(setup, focus, **sink_options)
+    viewer, view = _open(setup, focus, on_open, **sink_options)
     counts = replay_dir(view, folder)
     return viewer, counts
