@@ -17,7 +17,7 @@ The entity tree (arena metres; every 2-D entity is drawn with y up)::
     robots/<id>/plan               its planned segment: position → waypoint of its last Plan
     robots/<id>/x_star             its x̄*, the expected source of its last decision
     robots/<id>/observations       its own observations so far, coloured by value
-    robots/<id>/knowledge/mean     its GP mean (an image; one colour scale: the true field's)
+    robots/<id>/knowledge/mean     its GP mean (an image on the true field's value range)
     robots/<id>/knowledge/std      its GP σ (an image; one fixed scale for the whole run)
     robots/<id>/series/<name>      decisions (count), g, h, alpha: one point per decision
     radio/sent                     Plans broadcast so far (count)
@@ -207,7 +207,8 @@ class MissionView:
             values = np.asarray(s.field_values, dtype=float)
             self._grid_transform("referee/field", values.shape)
             lo, hi = s.value_range
-            img = _colormap(values, lo, hi, "Greys")
+            # Light greys, darker towards the source: robots and paths stay legible over it.
+            img = _colormap(values, lo, hi + 0.6 * (hi - lo), "Greys")
             # Image row 0 is y = ymin; the flip above draws it at the bottom.
             self.rec.log(
                 "referee/field", rr.Image(img, opacity=0.55, draw_order=-10.0), static=True
@@ -376,6 +377,12 @@ class MissionView:
         rows = np.asarray(rows, dtype=float).reshape(-1, 11)
         width = 0.004 * max(np.ptp(self.setup.bounds, axis=1))
         rgb = robot_rgb(robot)
+        for name in ("decisions", *SERIES):  # each robot's series in its colour
+            self.rec.log(
+                f"robots/{robot}/series/{name}",
+                self.rr.SeriesLines(colors=[rgb], names=[f"robot {robot}"]),
+                static=True,
+            )
         for n, row in enumerate(rows, start=1):
             t, _k, _x, _y, _wx, _wy, sx, sy, g, h, alpha = row.tolist()
             self._at(t)
@@ -390,7 +397,6 @@ class MissionView:
                         [[sx, sy]],
                         radii=2.0 * width,
                         colors=[(*rgb, 120)],
-                        labels=[f"x̄* {robot}"],
                         draw_order=35.0,
                     ),
                 )
@@ -422,13 +428,13 @@ class MissionView:
             self.rec.log(
                 f"{base}/mean",
                 self.rr.DepthImage(
-                    np.asarray(mean, np.float32), colormap="viridis", depth_range=[lo, hi]
+                    np.asarray(mean, np.float32), colormap="plasma", depth_range=[lo, hi]
                 ),
             )
             self.rec.log(
                 f"{base}/std",
                 self.rr.DepthImage(
-                    np.asarray(std, np.float32), colormap="magma", depth_range=[0.0, sigma_max]
+                    np.asarray(std, np.float32), colormap="viridis", depth_range=[0.0, sigma_max]
                 ),
             )
         self.rec.log(
@@ -452,6 +458,8 @@ def blueprint(n_robots: int, focus: Sequence[int] = (), title: str = "swarm") ->
     import rerun.blueprint as rrb
 
     ids = list(dict.fromkeys([*focus, *range(n_robots)]))[:FOCUS_ROBOTS]
+    robots = range(n_robots)
+    # Rerun's entity filters take a trailing /** only, no * inside a path: name each robot.
     main = rrb.Spatial2DView(
         name=title,
         origin="/",
@@ -459,8 +467,8 @@ def blueprint(n_robots: int, focus: Sequence[int] = (), title: str = "swarm") ->
             "+ /arena/**",
             "+ /referee/**",
             "+ /robots/**",
-            "- /robots/*/knowledge/**",
-            "- /robots/*/series/**",
+            *(f"- /robots/{i}/knowledge/**" for i in robots),
+            *(f"- /robots/{i}/series/**" for i in robots),
         ],
     )
 
@@ -473,8 +481,8 @@ def blueprint(n_robots: int, focus: Sequence[int] = (), title: str = "swarm") ->
                     contents=[
                         "+ /arena/**",
                         f"+ /robots/{i}/knowledge/{kind}",
-                        "+ /robots/*/position",
-                        "+ /referee/source/**",
+                        *(f"+ /robots/{j}/position" for j in robots),
+                        "+ /referee/source",
                     ],
                 )
                 for i in ids
@@ -483,7 +491,9 @@ def blueprint(n_robots: int, focus: Sequence[int] = (), title: str = "swarm") ->
 
     series = rrb.Tabs(
         *[
-            rrb.TimeSeriesView(name=name, origin="/", contents=[f"+ /robots/*/series/{name}"])
+            rrb.TimeSeriesView(
+                name=name, origin="/", contents=[f"+ /robots/{i}/series/{name}" for i in robots]
+            )
             for name in ("g", "h", "alpha", "decisions")
         ],
         rrb.TimeSeriesView(name="radio", origin="/radio"),
