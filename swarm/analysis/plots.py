@@ -1,9 +1,11 @@
 """Mission figures: the paper-style snapshot (Fig. 4 of Ghassemi & Chowdhury, IDETC 2019) and a GIF.
 
 The snapshot has two panels side by side: (a) the focus robot's uncertainty map σ(x) with the
-robots' positions; (b) the true field (gray solid contours), the focus robot's knowledge mean (gray
-dashed), and every robot's path: blue solid where the observations along it were already shared,
-red solid where travelled but not yet shared, red dashed where planned but not yet travelled.
+robots' positions, on a colour scale that can be fixed for every snapshot of a run
+(``std_limit``); (b) the true field (gray solid contours), the focus robot's knowledge mean (gray
+dashed), and every robot's path in the robot's own colour (``robot_color``): solid where the
+observations along it were already shared, dotted where travelled but not yet shared, dashed where
+planned but not yet travelled (the paper's blue/red become line styles, so robots stay apart).
 
 Everything draws on a :class:`matplotlib.figure.Figure` with the Agg canvas, so importing or calling
 this module never touches pyplot or the global backend.
@@ -28,18 +30,31 @@ from matplotlib.patches import Circle
 from scenarios.fields import FieldGrid
 from transport.geometry import Track
 
-__all__ = ["animate_mission", "build_snapshot", "plot_snapshot", "position_at", "split_path"]
+__all__ = [
+    "animate_mission",
+    "build_snapshot",
+    "plot_snapshot",
+    "position_at",
+    "robot_color",
+    "split_path",
+]
 
 LegT = tuple[float, float, Any, Any]
 Legs = Mapping[int, Sequence[LegT]]
 
-SHARED = dict(color="tab:blue", linestyle="-", linewidth=2.0)
-UNSHARED = dict(color="tab:red", linestyle="-", linewidth=2.0)
-PLANNED = dict(color="tab:red", linestyle="--", linewidth=1.6)
+SHARED = dict(linestyle="-", linewidth=2.0)
+UNSHARED = dict(linestyle=":", linewidth=2.2)
+PLANNED = dict(linestyle="--", linewidth=1.4)
 KINDS = ("shared", "unshared", "planned")
+LEGEND_GRAY = "0.25"
 TRUTH_COLOR = "0.45"
 SNAPSHOT_PX = (1600, 700)
 SNAPSHOT_DPI = 110
+
+
+def robot_color(robot: int) -> str:
+    """The robot's colour in every figure and in the viewer: matplotlib's ``C<i>`` cycle."""
+    return f"C{robot % 10}"
 
 
 def _track(legs_of_robot: Sequence[LegT]) -> Track:
@@ -130,19 +145,37 @@ def _frame(ax, field: FieldGrid, title: str) -> None:
     ax.set_title(title)
 
 
+def _label_offset(ax, p) -> tuple[tuple[float, float], str, str]:
+    """Where a robot's label goes: up-right of the marker, but below it near the top of the axes
+    and left of it near the right edge, so labels stay inside the panel (never over its title)."""
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    fx = (p[0] - x0) / (x1 - x0) if x1 != x0 else 0.0
+    fy = (p[1] - y0) / (y1 - y0) if y1 != y0 else 0.0
+    dx, ha = (-6, "right") if fx > 0.92 else (6, "left")
+    dy, va = (-6, "top") if fy > 0.9 else (6, "bottom")
+    return (dx, dy), ha, va
+
+
 def _tag(ax, robot: int, p, color: str, **kw):
-    """The robot's id next to its marker, outlined in white to stay legible over lines."""
+    """The robot's id next to its marker, outlined in white to stay legible over lines, kept
+    inside the axes."""
+    offset, ha, va = _label_offset(ax, p)
     return ax.annotate(
-        str(robot), tuple(p), xytext=(6, 6), textcoords="offset points", fontsize=10,
-        fontweight="bold", color=color, gid=f"label:{robot}", zorder=6,
-        path_effects=[patheffects.withStroke(linewidth=2.5, foreground="white")], **kw,
+        str(robot), tuple(p), xytext=offset, textcoords="offset points", fontsize=10,
+        fontweight="bold", color=color, gid=f"label:{robot}", zorder=6, ha=ha, va=va,
+        annotation_clip=True, path_effects=[patheffects.withStroke(linewidth=2.5,
+        foreground="white")], **kw,
     )  # fmt: skip
 
 
-def _robot_markers(ax, positions: Mapping[int, np.ndarray], face: str, edge: str) -> None:
+def _robot_markers(ax, positions: Mapping[int, np.ndarray], face: str | None) -> None:
+    """Each robot as a marker in its colour (``face`` None: filled with it) and its id."""
     for robot, p in sorted(positions.items()):
-        ax.plot(*p, "o", ms=7, mfc=face, mec=edge, mew=1.5, gid=f"robot:{robot}", zorder=5)
-        _tag(ax, robot, p, edge)
+        c = robot_color(robot)
+        ax.plot(*p, "o", ms=7, mfc=face or c, mec="black" if face is None else c, mew=1.5,
+                gid=f"robot:{robot}", zorder=5)  # fmt: skip
+        _tag(ax, robot, p, c)
 
 
 def build_snapshot(
@@ -157,11 +190,13 @@ def build_snapshot(
     shared_until: Mapping[int, float] | None = None,
     title: str = "",
     epsilon_m: float | None = None,
+    std_limit: float | None = None,
 ) -> Figure:
     """The snapshot figure (see :func:`plot_snapshot`), not yet saved.
 
     Lines carry a ``gid`` naming what they show: ``shared:<robot>``, ``unshared:<robot>``,
-    ``planned:<robot>``, ``robot:<robot>`` (the marker), ``source``.
+    ``planned:<robot>``, ``robot:<robot>`` (the marker), ``source``; robot labels are texts
+    with gid ``label:<robot>``.
     """
     mean, std = np.asarray(knowledge_mean, float), np.asarray(knowledge_std, float)
     if mean.shape != std.shape:
@@ -175,14 +210,16 @@ def build_snapshot(
     positions = {r: position_at(lg, t) for r, lg in legs.items() if lg}
     src = np.asarray(source, dtype=float)
 
-    # (a) Uncertainty map σ(x) of the focus robot.
+    # (a) Uncertainty map σ(x) of the focus robot, on a fixed scale when one is given.
+    vmax = float(std_limit) if std_limit else max(float(np.nanmax(std)), 1e-12)
     im = ax_u.imshow(
         std, origin="lower", extent=(x0, x1, y0, y1), cmap="viridis", interpolation="bilinear",
-        aspect="equal",
+        aspect="equal", vmin=0.0, vmax=vmax,
     )  # fmt: skip
-    fig.colorbar(im, ax=ax_u, shrink=0.9, label="σ(x)")
-    _robot_markers(ax_u, positions, face="white", edge="black")
+    scale = "fixed for this run's snapshots" if std_limit else "this map's range"
+    fig.colorbar(im, ax=ax_u, shrink=0.9, label=f"σ(x), signal units (0–{vmax:.3g}: {scale})")
     _frame(ax_u, field, f"(a) Uncertainty map of robot {focus_robot} at t = {t:.1f} s")
+    _robot_markers(ax_u, positions, face="white")
 
     # (b) Robots and knowledge.
     kx, ky = _coords(field, mean)
@@ -194,25 +231,29 @@ def build_snapshot(
     if lv is not None:
         ax_k.contour(kx, ky, mean, levels=lv, colors=TRUTH_COLOR, linestyles="dashed",
                      linewidths=1.0)  # fmt: skip
+    _frame(ax_k, field, f"(b) Robots and knowledge of robot {focus_robot} at t = {t:.1f} s")
     for robot, lg in sorted(legs.items()):
         until = None if shared_until is None else shared_until.get(robot)
         parts = split_path(lg, t, until)
         for kind, path, style in zip(KINDS, parts, (SHARED, UNSHARED, PLANNED), strict=True):
             if len(path):
-                ax_k.plot(path[:, 0], path[:, 1], gid=f"{kind}:{robot}", zorder=3, **style)
-    _robot_markers(ax_k, positions, face="black", edge="black")
-    ax_k.plot(*src, "o", ms=9, color="red", mec="darkred", gid="source", zorder=7)
+                ax_k.plot(path[:, 0], path[:, 1], gid=f"{kind}:{robot}", zorder=3,
+                          color=robot_color(robot), **style)  # fmt: skip
+    _robot_markers(ax_k, positions, face=None)
+    ax_k.plot(*src, "*", ms=14, color="red", mec="darkred", gid="source", zorder=7)
     if epsilon_m:
         ax_k.add_patch(Circle(src, epsilon_m, fill=False, ec="red", lw=1.0, ls=":", zorder=7))
-    _frame(ax_k, field, f"(b) Robots and knowledge of robot {focus_robot} at t = {t:.1f} s")
     handles = [
         Line2D([], [], color=TRUTH_COLOR, ls="-", label="true field"),
         Line2D([], [], color=TRUTH_COLOR, ls="--", label=f"knowledge (robot {focus_robot})"),
-        Line2D([], [], label="travelled, shared", **SHARED),
-        Line2D([], [], label="travelled, not shared", **UNSHARED),
-        Line2D([], [], label="planned", **PLANNED),
-        Line2D([], [], ls="", marker="o", color="black", label="robot"),
-        Line2D([], [], ls="", marker="o", color="red", mec="darkred", label="source"),
+        Line2D([], [], color=LEGEND_GRAY, label="travelled, shared", **SHARED),
+        Line2D([], [], color=LEGEND_GRAY, label="travelled, not shared", **UNSHARED),
+        Line2D([], [], color=LEGEND_GRAY, label="planned", **PLANNED),
+        Line2D([], [], ls="", marker="*", ms=12, color="red", mec="darkred", label="source"),
+        *(
+            Line2D([], [], ls="", marker="o", color=robot_color(r), mec="black", label=f"robot {r}")
+            for r in sorted(legs)[:10]
+        ),
     ]
     fig.legend(handles=handles, loc="outside right center", fontsize=9, frameon=False)
     if title:
@@ -233,6 +274,7 @@ def plot_snapshot(
     shared_until: Mapping[int, float] | None = None,
     title: str = "",
     epsilon_m: float | None = None,
+    std_limit: float | None = None,
 ) -> Path:
     """Save the paper-style snapshot of a mission at time ``t`` as a 1600 x 700 px PNG.
 
@@ -249,6 +291,8 @@ def plot_snapshot(
             but not shared (default: every finished leg is shared).
         title: an optional title over both panels.
         epsilon_m: when given, the detection circle around the source.
+        std_limit: the top of the σ colour scale (0..std_limit); give every snapshot of a run
+            the same one so they compare (default: this map's maximum).
 
     Returns:
         The path written.
@@ -259,7 +303,7 @@ def plot_snapshot(
     fig = build_snapshot(
         field=field, knowledge_mean=knowledge_mean, knowledge_std=knowledge_std, legs=legs, t=t,
         source=source, focus_robot=focus_robot, shared_until=shared_until, title=title,
-        epsilon_m=epsilon_m,
+        epsilon_m=epsilon_m, std_limit=std_limit,
     )  # fmt: skip
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -284,8 +328,15 @@ def animate_mission(
     source: Sequence[float],
     frames: int = 60,
     fps: int = 10,
+    knowledge: Sequence[tuple[float, np.ndarray]] = (),
+    focus_robot: int | None = None,
+    std_limit: float | None = None,
+    title: str = "",
 ) -> Path:
-    """Save a GIF of the robots moving over the true field's contours, from t = 0 to ``t_end``.
+    """Save a GIF of the robots moving over the true field's contours, from t = 0 to ``t_end``,
+    with a legend (robots by colour, the source, the true field) and, given ``knowledge``, a
+    second panel: the focus robot's σ map, the latest one taken at or before each frame's time,
+    on one fixed colour scale.
 
     Args:
         path: the GIF to write (parent folders are created).
@@ -295,6 +346,10 @@ def animate_mission(
         source: the source position ``(x, y)``, m.
         frames: number of frames, >= 1.
         fps: frames per second, >= 1.
+        knowledge: ``(t, std)`` maps of the focus robot (its snapshots and the end).
+        focus_robot: whose maps ``knowledge`` holds (for the panel's title).
+        std_limit: top of the σ colour scale (default: the largest σ of ``knowledge``).
+        title: a title over the figure.
 
     Returns:
         The path written.
@@ -306,23 +361,52 @@ def animate_mission(
 
     if frames < 1 or fps < 1:
         raise ValueError(f"frames and fps must be >= 1 (got frames={frames}, fps={fps})")
-    fig = Figure(figsize=(6.4, 6.0), dpi=80, layout="constrained")
+    maps = sorted(((float(t), np.asarray(m, float)) for t, m in knowledge), key=lambda e: e[0])
+    wide = bool(maps)
+    fig = Figure(figsize=(11.6 if wide else 7.6, 6.0), dpi=80, layout="constrained")
     canvas = FigureCanvasAgg(fig)
-    ax = fig.subplots()
+    axes = fig.subplots(1, 2) if wide else [fig.subplots()]
+    ax = axes[0]
+    x0, x1, y0, y1 = _bounds(field)
     lv = _levels(field.values)
     if lv is not None:
         ax.contour(field.X, field.Y, field.values, levels=lv, colors=TRUTH_COLOR, linewidths=0.9)
-    ax.plot(*np.asarray(source, dtype=float), "o", ms=9, color="red", mec="darkred", zorder=7)
-    _frame(ax, field, "")
+    src = np.asarray(source, dtype=float)
+    for a in axes:
+        a.plot(*src, "*", ms=13, color="red", mec="darkred", zorder=7)
+    _frame(ax, field, " ")  # room for the clock, drawn over it each frame
     robots = [r for r, lg in sorted(legs.items()) if lg]
-    colors = [f"C{i % 10}" for i in range(len(robots))]
+    colors = [robot_color(r) for r in robots]
     trails = [ax.plot([], [], "-", lw=1.8, color=c, animated=True)[0] for c in colors]
     dots = [ax.plot([], [], "o", ms=8, color=c, mec="black", zorder=5, animated=True)[0]
             for c in colors]  # fmt: skip
-    tags = [_tag(ax, r, (0, 0), "black", animated=True) for r in robots]
-    ax.set_title(" ")  # room for the clock, drawn over it each frame
+    tags = [_tag(ax, r, (x0, y0), robot_color(r), animated=True) for r in robots]
     clock = ax.text(0.5, 1.01, "", transform=ax.transAxes, ha="center", va="bottom",
                     fontsize=12, animated=True)  # fmt: skip
+    image, marks = None, []
+    if wide:
+        ax_u = axes[1]
+        vmax = float(std_limit) if std_limit else max(float(np.max(m)) for _t, m in maps)
+        image = ax_u.imshow(
+            np.full_like(maps[0][1], np.nan), origin="lower", extent=(x0, x1, y0, y1),
+            cmap="viridis", vmin=0.0, vmax=max(vmax, 1e-12), aspect="equal", animated=True,
+        )  # fmt: skip
+        fig.colorbar(image, ax=ax_u, shrink=0.85, label=f"σ(x), signal units (0–{vmax:.3g})")
+        who = "" if focus_robot is None else f" of robot {focus_robot}"
+        _frame(ax_u, field, f"knowledge{who}: σ (latest map)")
+        marks = [ax_u.plot([], [], "o", ms=6, mfc="white", mec=c, mew=1.5, animated=True)[0]
+                 for c in colors]  # fmt: skip
+    handles = [
+        Line2D([], [], color=TRUTH_COLOR, label="true field"),
+        Line2D([], [], ls="", marker="*", ms=12, color="red", mec="darkred", label="source"),
+        *(
+            Line2D([], [], color=c, marker="o", mec="black", label=f"robot {r}")
+            for r, c in list(zip(robots, colors, strict=True))[:10]
+        ),
+    ]
+    fig.legend(handles=handles, loc="outside right center", fontsize=9, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=11)
     # Blitting: draw the contours once, then only the moving artists on a copy of them.
     canvas.draw()
     fig.set_layout_engine("none")
@@ -335,11 +419,21 @@ def animate_mission(
             trail.set_data(pts[:, 0], pts[:, 1])
             dot.set_data(pts[-1:, 0], pts[-1:, 1])
             tag.xy = tuple(pts[-1])
+            offset, ha, va = _label_offset(ax, pts[-1])
+            tag.xyann = offset
+            tag.set(ha=ha, va=va)
         clock.set_text(f"t = {t:.1f} s")
-        for artist in (*trails, *dots, *tags, clock):
-            ax.draw_artist(artist)
+        moving = [*trails, *dots, *tags, clock]
+        if image is not None:
+            taken = [m for tm, m in maps if tm <= t + 1e-9]
+            image.set_data(taken[-1] if taken else np.full_like(maps[0][1], np.nan))
+            for robot, mark in zip(robots, marks, strict=True):
+                mark.set_data(*(_trail(legs[robot], t)[-1:].T))
+            moving = [image, *marks, *moving]
+        for artist in moving:
+            artist.axes.draw_artist(artist)
         rgba = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
-        images.append(rgba.convert("RGB").quantize(colors=64, method=Image.Quantize.MEDIANCUT))
+        images.append(rgba.convert("RGB").quantize(colors=96, method=Image.Quantize.MEDIANCUT))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(

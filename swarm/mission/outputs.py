@@ -31,6 +31,7 @@ __all__ = [
     "clear_out_dir",
     "default_out_dir",
     "knowledge_frames",
+    "mission_title",
     "snapshot_summary",
     "write_outputs",
 ]
@@ -249,6 +250,18 @@ def snapshot_summary(out: MissionOutcome) -> list[dict]:
     return rows
 
 
+def mission_title(scenario) -> str:
+    """``case2 · bayes-swarm α=0.4 · seed 1 · 5 robots`` (α only for a policy that takes it):
+    the title of the figures and of the viewer's recording."""
+    from swarm.mission.spec import policy_param
+
+    alpha = policy_param(scenario, "alpha")
+    policy = scenario.policy.name
+    if isinstance(alpha, int | float) and not isinstance(alpha, bool):
+        policy += f" α={alpha:g}"
+    return f"{scenario.name} · {policy} · seed {scenario.seed} · {scenario.robots.count} robots"
+
+
 def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
     from swarm.analysis.plots import animate_mission, plot_snapshot
 
@@ -261,6 +274,10 @@ def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
     focus = out.end.robot if out.end is not None and out.end.robot in out.knowledge else None
     if focus is None:
         focus = min(out.knowledge)
+    name = mission_title(out.spec.scenario)
+    # One σ colour scale for every map of the run, so timed snapshots compare.
+    moments = [*sorted(out.snapshots.items()), (t_end, out.knowledge)]
+    std_limit = max(float(np.max(k.std)) for _t, rs in moments for k in rs.values())
 
     def snapshot(path: Path, t: float, who: int, k) -> Path:
         return plot_snapshot(
@@ -273,13 +290,22 @@ def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
             source=tuple(sim.source),
             focus_robot=who,
             shared_until={i: _last_broadcast(legs[i], t) for i in legs},
-            title=f"{out.spec.scenario.name}: robot {who} at t = {t:.1f} s",
+            title=f"{name}: robot {who} at t = {t:.1f} s",
+            std_limit=std_limit,
         )
 
     written = [snapshot(out_dir / "snapshot.png", t_end, focus, out.knowledge[focus])]
     written.append(
         animate_mission(
-            out_dir / "mission.gif", field=grid, legs=legs, t_end=t_end, source=tuple(sim.source)
+            out_dir / "mission.gif",
+            field=grid,
+            legs=legs,
+            t_end=t_end,
+            source=tuple(sim.source),
+            knowledge=[(t, rs[focus].std) for t, rs in moments if focus in rs],
+            focus_robot=focus,
+            std_limit=std_limit,
+            title=name,
         )
     )
     for t, replies in sorted(out.snapshots.items()):

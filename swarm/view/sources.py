@@ -38,18 +38,10 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 
-def mission_title(scenario: Any) -> str:
-    """``case2 · bayes-swarm α=0.4 · seed 1 · 5 robots`` (α only for a policy that takes it)."""
-    from swarm.mission.spec import policy_param
-
-    alpha = policy_param(scenario, "alpha")
-    policy = scenario.policy.name + (f" α={alpha:g}" if isinstance(alpha, int | float) else "")
-    return f"{scenario.name} · {policy} · seed {scenario.seed} · {scenario.robots.count} robots"
-
-
 def view_setup(scenario: Any, run: str, grid: int = 100) -> ViewSetup:
     """The static description of a mission of ``scenario`` (arena, truth, source, starts)."""
     from scenarios.fields import GaussianMixtureField
+    from swarm.mission.outputs import mission_title
 
     field = GaussianMixtureField.from_scenario(scenario)
     source, _value = field.global_source()

@@ -143,11 +143,7 @@ def test_split_path_at_a_decision_shows_the_whole_plan():
 # -- the snapshot -----------------------------------------------------------------------------
 
 
-STYLE = {
-    "shared": (to_hex("tab:blue"), "-"),
-    "unshared": (to_hex("tab:red"), "-"),
-    "planned": (to_hex("tab:red"), "--"),
-}
+STYLE = {"shared": "-", "unshared": ":", "planned": "--"}
 
 
 @pytest.mark.parametrize("shared_until", [None, {0: 2.0}])
@@ -159,9 +155,11 @@ def test_snapshot_draws_each_path_category(field, knowledge, shared_until):
     assert kinds == {"shared": 3, "unshared": 2, "planned": 2, "robot": 3, "source": 1}
     assert {g for g in lines if g.startswith("planned")} == {"planned:0", "planned:1"}
     for gid, line in lines.items():
-        kind = gid.split(":")[0]
+        kind, _, robot = gid.partition(":")
         if kind in STYLE:
-            assert (to_hex(line.get_color()), line.get_linestyle()) == STYLE[kind], gid
+            # One colour per robot (its C<i>), the path category by line style.
+            assert line.get_linestyle() == STYLE[kind], gid
+            assert to_hex(line.get_color()) == to_hex(f"C{robot}"), gid
     n_shared = len(lines["shared:0"].get_xdata())
     assert n_shared == (2 if shared_until else 3)
 
@@ -178,6 +176,43 @@ def test_snapshot_panels_map_contours_and_legend(field, knowledge):
     labels = {t.get_text() for t in fig.legends[0].get_texts()}
     assert {"travelled, shared", "travelled, not shared", "planned", "true field"} <= labels
     assert len(ax_k.patches) == 1  # the epsilon circle
+
+
+def test_snapshot_sigma_scale_is_fixed_when_given(field, knowledge):
+    mean, std = knowledge
+    limits = []
+    for scale in (1.0, 0.02):  # two snapshots of one run: their σ maps differ 50-fold
+        fig = _snapshot(field, (mean, scale * std), std_limit=0.4)
+        (im,) = fig.axes[0].get_images()
+        limits.append(im.get_clim())
+        assert "0–0.4: fixed" in fig.axes[2].get_ylabel()
+    assert limits == [(0.0, 0.4), (0.0, 0.4)]
+    # Without a limit the scale is the map's own range, and the colour bar says so.
+    fig = _snapshot(field, knowledge)
+    assert fig.axes[0].get_images()[0].get_clim() == (0.0, pytest.approx(std.max()))
+    assert "this map's range" in fig.axes[2].get_ylabel()
+
+
+def test_robot_labels_stay_inside_the_panels_and_off_the_titles(field, knowledge):
+    # Robots at the top edge and in the top-right corner: their labels must not climb into
+    # the panel titles above.
+    legs = {
+        0: [_leg(0, 4, (0.5, 0.5), (2.0, 3.98))],
+        1: [_leg(0, 4, (0.5, 0.5), (3.99, 3.99))],
+        2: [_leg(0, 4, (0.5, 0.5), (1.0, 1.0))],
+    }
+    fig = _snapshot(field, knowledge, legs=legs, t=4.0, title="case · policy · seed 0")
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes[:2]:
+        title = ax.title.get_window_extent(renderer)
+        box = ax.get_window_extent(renderer)
+        labels = [t for t in ax.texts if str(t.get_gid()).startswith("label:")]
+        assert len(labels) == 3
+        for text in labels:
+            bb = text.get_window_extent(renderer)
+            assert not bb.overlaps(title), text.get_text()
+            assert box.x0 <= bb.x0 and bb.x1 <= box.x1 and box.y0 <= bb.y0 and bb.y1 <= box.y1
 
 
 def test_snapshot_rejects_mismatched_knowledge(field, knowledge):
@@ -214,6 +249,26 @@ def test_animate_mission_writes_gif_with_one_frame_each(field, tmp_path):
         assert w > 300 and h > 300
 
 
+def test_animate_mission_has_a_legend_and_a_knowledge_panel(field, knowledge, tmp_path):
+    _mean, std = knowledge
+    out = animate_mission(
+        tmp_path / "anim.gif", field=field, legs=LEGS, t_end=8.0, source=(3.0, 3.0), frames=8,
+        fps=4, knowledge=[(2.0, std), (6.0, 0.5 * std)], focus_robot=0, std_limit=0.3,
+        title="synthetic · random-walk · seed 0 · 3 robots",
+    )  # fmt: skip
+    with Image.open(out) as im:
+        assert im.n_frames == 8
+        w, h = im.size
+        assert w > 1.5 * h  # two panels side by side, the legend at the right
+        im.seek(0)
+        first = np.asarray(im.convert("RGB"))
+        im.seek(7)
+        last = np.asarray(im.convert("RGB"))
+    right = slice(w // 2, int(0.8 * w))
+    # Before the first map the σ panel is empty; from t = 2 s on it shows one.
+    assert (first[:, right] != last[:, right]).any()
+
+
 def test_animate_mission_rejects_no_frames(field, tmp_path):
     with pytest.raises(ValueError, match="frames and fps must be >= 1"):
         animate_mission(tmp_path / "x.gif", field=field, legs=LEGS, t_end=1.0, source=(0, 0),
@@ -229,3 +284,15 @@ def test_import_leaves_pyplot_and_the_backend_alone():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True"]
+
+
+def test_mission_titles_name_the_policy_alpha_seed_and_swarm_size():
+    from scenarios import load_scenario
+    from swarm.mission.outputs import mission_title
+
+    case2 = load_scenario("case2")
+    assert mission_title(case2.with_overrides(seed=3)) == (
+        "case2 · bayes-swarm α=0.4 · seed 3 · 5 robots"
+    )
+    walk = case2.with_overrides(policy="random-walk", robots=4)
+    assert mission_title(walk) == "case2 · random-walk · seed 0 · 4 robots"  # no α to show
