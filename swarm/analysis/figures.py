@@ -243,6 +243,36 @@ def _label_order(labels: Iterable[str]) -> list[str]:
     return sorted(set(labels), key=lambda s: (policy_order(s.split(" ", 1)[0]), s))
 
 
+def censored_median(rows: Sequence[Row]) -> bool:
+    """Whether the median time to find of ``rows`` is a censored value: at least half the seeds
+    did not find the source, so the median is the time limit (a lower bound), not a time."""
+    return bool(rows) and 2 * sum(1 for r in rows if not r.get("success")) >= len(rows)
+
+
+def _mark_censored(ax, bars, groups: Sequence[Sequence[Row]], color: str) -> None:
+    """Hatch the bars whose median is censored, open them, and write "≥ t" above them."""
+    for bar, rows in zip(bars, groups, strict=True):
+        if not censored_median(rows):
+            continue
+        bar.set(hatch="///", facecolor="white", edgecolor=color, linewidth=1.2,
+                gid="censored")  # fmt: skip
+        ax.annotate(
+            f"≥{bar.get_height():g}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+            xytext=(0, 3), textcoords="offset points", ha="center", va="bottom", fontsize=7,
+            color=color, gid="censored-label",
+        )  # fmt: skip
+
+
+def _mark_zero_success(ax, pos, succ: Sequence[float], width: float) -> None:
+    """A zero success rate is a measured 0, not a missing bar: mark it with a × and "0"."""
+    for p, v in zip(pos, succ, strict=True):
+        if v == 0:
+            ax.plot([p], [0.0], marker="x", ms=7, mew=1.8, color="tab:red", clip_on=False,
+                    gid="zero-success", zorder=5)  # fmt: skip
+            ax.annotate("0", (p, 0.0), xytext=(0, 6), textcoords="offset points", ha="center",
+                        va="bottom", fontsize=7, color="tab:red")  # fmt: skip
+
+
 def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
     """Success rate and completion time per policy per case; speed-up against exhaustive."""
     ok = _ok(rows)
@@ -263,12 +293,21 @@ def draw_comparison(rows: Sequence[Row], out_dir: Path) -> list[Path]:
         stats = np.array([quartiles(time_to_find(r) for r in cell.get((c, label), []))
                           for c in cases])  # fmt: skip
         ax_s.bar(pos, succ, width, label=label, color=color[label])
+        _mark_zero_success(ax_s, pos, succ, width)
         err = np.vstack([stats[:, 0] - stats[:, 1], stats[:, 2] - stats[:, 0]])
-        ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, label=label, color=color[label])
+        bars = ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, label=label,
+                        color=color[label])  # fmt: skip
+        _mark_censored(ax_t, bars, [cell.get((c, label), []) for c in cases], color[label])
     ax_s.set(ylabel="success rate", ylim=(0, 1.05))
-    ax_s.set_title("fraction of seeds that found the source within t_max", fontsize=9)
+    ax_s.set_title(
+        "fraction of seeds that found the source within t_max (× 0: none did)", fontsize=9
+    )
     ax_t.set(ylabel="completion time (s, log)", yscale="log")
-    ax_t.set_title(f"median completion time, bars: quartiles ({CENSORED})", fontsize=9)
+    ax_t.set_title(
+        f"median completion time, bars: quartiles ({CENSORED}; hatched, ≥: the median is "
+        "censored, most seeds failed)",
+        fontsize=9,
+    )
     ax_t.set_xticks(x, cases)
     ax_t.set_xlabel("case study")
     for ax in (ax_s, ax_t):

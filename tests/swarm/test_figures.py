@@ -181,3 +181,36 @@ def test_alpha_sets_are_runs_on_the_grid() -> None:
     assert _alpha_set([0.02, 0.04, 0.08, 0.2], grid) == "0.02–0.04, 0.08, 0.2"
     assert _alpha_set(grid, grid) == "0–0.3"
     assert _alpha_set([], grid) == "none"
+
+
+def test_comparison_marks_censored_medians_and_zero_success(tmp_path: Path, monkeypatch) -> None:
+    from swarm.analysis import figures
+
+    def row(scenario: str, policy: str, seed: int, t: float | None) -> dict:
+        return {"scenario": scenario, "policy": policy, "robots": 5, "alpha": 0.4, "seed": seed,
+                "success": t is not None, "completion_time_s": t, "t_max_s": 700.0,
+                "status": "ok", "run_key": f"{scenario}|{policy}|s{seed}"}  # fmt: skip
+
+    rows = [
+        *(row("case2", "bayes-swarm", s, 50.0 + s) for s in range(3)),  # measured
+        *(row("case4", "bayes-swarm", s, 300.0 + s) for s in range(3)),
+        row("case2", "random-walk", 0, 200.0),  # one of three: the median is censored
+        row("case2", "random-walk", 1, None),
+        row("case2", "random-walk", 2, None),
+        *(row("case4", "random-walk", s, None) for s in range(3)),  # none: success rate 0
+    ]
+    saved = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: saved.append(fig) or path)
+    figures.draw_comparison(rows, tmp_path)
+    ax_s, ax_t = saved[0].axes[:2]
+    # Bars in drawing order: bayes-swarm (case2, case4), then random-walk (case2, case4).
+    bars = ax_t.patches
+    assert [b.get_gid() for b in bars] == [None, None, "censored", "censored"]
+    assert all(b.get_hatch() == "///" for b in bars[2:])
+    ge = [t.get_text() for t in ax_t.texts if t.get_gid() == "censored-label"]
+    assert ge == ["≥700", "≥700"]
+    zero = [ln for ln in ax_s.get_lines() if ln.get_gid() == "zero-success"]
+    assert len(zero) == 1 and zero[0].get_ydata()[0] == 0.0
+    assert zero[0].get_xdata()[0] == pytest.approx(
+        ax_s.patches[3].get_x() + ax_s.patches[3].get_width() / 2
+    )
