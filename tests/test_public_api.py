@@ -16,6 +16,7 @@ PACKAGES = [
     "swarm.sweep",
     "swarm.analysis",
     "swarm.cli",
+    "swarm.view",
 ]
 
 

@@ -111,7 +111,7 @@ def add_parsers(sub: Any) -> None:
         help="with --connect: do not ask the robots for their reports and knowledge at the end",
     )
     add_view_options(p)
-    security.add_client_options(p, default_role="a role of DIR allowed to subscribe")
+    security.add_client_options(p, default_role="viewer-0")
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -141,7 +141,9 @@ def cmd_view(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     if args.robots is not None:
         scenario = scenario.with_overrides(robots=args.robots)
-    config = security.client_config(args, args.connect, args.role)
+    # A viewer's certificate is a read-only role (swarm certs init --viewers N).
+    role = args.role or ("viewer-0" if args.tls is not None else None)
+    config = security.client_config(args, args.connect, role)
     print(f"following run {args.run_id} on {', '.join(args.connect)}", file=sys.stderr)
 
     async def follow() -> tuple[Any, dict[str, int]]:
