@@ -108,6 +108,21 @@ def test_a_recording_reads_back_as_the_run_files_say(recorded) -> None:
         assert 0 < shown <= sum(1 for _ in legs[i]) * 11
 
 
+def test_the_run_folder_has_the_decisions_and_the_knowledge_maps(recorded) -> None:
+    _rrd, out, result = recorded
+    with (out / "decisions.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    per = Counter(int(r["robot"]) for r in rows)
+    assert [per[i] for i in range(result["robots"])] == result["decisions"]
+    first = [r for r in rows if r["decision"] == "0.0"]
+    assert len(first) == result["robots"] and all(r["g"] == "" for r in first)  # Alg. 1: no g
+    assert {r["alpha"] for r in rows} == {"0.4"}
+    with np.load(out / "knowledge.npz") as z:
+        assert sorted(set(z["t"].tolist())) == pytest.approx([10.0, result["t_end_s"]])
+        assert z["mean"].shape == z["std"].shape == (2 * result["robots"], 100, 100)
+        np.testing.assert_allclose(z["bounds"], [[0.0, 2.4], [0.0, 2.4]])
+
+
 def test_replay_of_the_folder_shows_the_same_mission(recorded, tmp_path: Path) -> None:
     rrd, out, result = recorded
     viewer, counts = replay(out, sink_options={"record": tmp_path / "replay.rrd"})

@@ -199,11 +199,23 @@ def test_report_round_trips_and_reads_back_typed():
         ({"events": [[0.0] * 7]}, "shape"),
         ({"events": [[0.0, 0, 1, 0, 1, 1, 9, 0.0]]}, "cause codes"),
         ({"decisions": -1}, "greater than or equal"),
+        ({"decision_log": [[0.0] * 10]}, "shape"),
+        ({"decision_log": [[0.0] * 8 + [math.inf, 0.0, 0.0]]}, "infinities"),
+        ({"decision_log": [[math.nan] + [0.0] * 10]}, "t_s, decision, position and waypoint"),
+        ({"decision_log": np.zeros((20_001, 11))}, "at most 20000 rows"),
     ],
 )
 def test_report_schema_refuses_bad_values(change, match):
     with pytest.raises(ValueError, match=match):
         RobotReport(**(REPORT.model_dump() | change))
+
+
+def test_report_decision_log_is_optional_and_keeps_nan_for_missing_values():
+    assert REPORT.decision_log.shape == (0, 11)  # a robot that predates the field
+    row = [4.0, 1.0, 0.1, 0.2, 0.5, 0.6, math.nan, math.nan, 0.3, 0.9, 0.4]
+    rep = RobotReport(**(REPORT.model_dump() | {"decision_log": [row]}))
+    back = decode(encode(rep), RobotReport)
+    np.testing.assert_array_equal(back.decision_log, [row])  # NaN (no x̄*) survives
 
 
 def sample_plan(n: int = 5, **kw) -> Plan:
