@@ -343,24 +343,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plot and out_dir is None:
         out_dir = default_out_dir(spec)
     placement = security.run_placement(args, spec.scenario.robots.count)
+    options = view.sink_options(args) if view.wants_view(args) else None  # checked first
     _prepare_out(args, out_dir)
     if args.dry_run:
         _print_summary(spec_summary(spec, processes=args.processes, out=out_dir), args.json)
         return 0
     where = placement if placement is not None else args.processes
     progress, update = _progress_bar(spec.scenario.mission.t_max, not args.quiet)
-    if view.wants_view(args):
-        return _run_viewed(spec, where, args, out_dir, progress, update)
+    if options is not None:
+        return _run_viewed(spec, where, args, out_dir, options, progress, update)
     with progress:
         outcome = run_async(run_mission(spec, where, progress=update, on_start=_announce))
     return _finish(outcome, args, out_dir)
 
 
-def _run_viewed(spec, where, args: argparse.Namespace, out_dir, progress, update) -> int:
+def _run_viewed(spec, where, args: argparse.Namespace, out_dir, options, progress, update) -> int:
     """``swarm run --view`` / ``--record``: the viewer fed from this process (docs/viewing.md)."""
     from swarm.view.session import run_viewed
 
-    options = view.sink_options(args)
     with progress:
         outcome, viewer = run_async(
             run_viewed(

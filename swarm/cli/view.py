@@ -42,8 +42,14 @@ def add_view_options(p: argparse.ArgumentParser) -> None:
 
 
 def wants_view(args: argparse.Namespace) -> bool:
-    """Whether the command line asks for a viewer or a recording."""
-    return bool(getattr(args, "view", False) or getattr(args, "record", None))
+    """Whether the command line asks for a viewer or a recording (or gives a viewing option,
+    which :func:`sink_options` then checks)."""
+    return bool(
+        getattr(args, "view", False)
+        or getattr(args, "record", None)
+        or getattr(args, "view_for", None) is not None
+        or getattr(args, "viewer", "web") != "web"
+    )
 
 
 def sink_options(args: argparse.Namespace) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -137,7 +138,9 @@ def open_recording(
         rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=view.grpc_url)
         view.url = f"http://127.0.0.1:{web_port}/?url={quote(view.grpc_url, safe='')}"
     if native:
-        exe = shutil.which("rerun")
+        # The wheel installs `rerun` beside this interpreter, which may not be on PATH.
+        beside = Path(sys.executable).with_name("rerun")
+        exe = str(beside) if beside.exists() else shutil.which("rerun")
         if exe is None:
             raise UsageError(
                 "--viewer native needs the 'rerun' program (shipped by the rerun-sdk wheel, "

@@ -47,7 +47,8 @@ def _legs(folder: Path) -> dict[int, list[tuple[float, float, tuple, tuple]]]:
 
 
 def _times(rows) -> list[float]:
-    return [t for t, _ in rows]
+    """The times of an entity's rows (static rows, e.g. a series' style, left out)."""
+    return [t for t, _ in rows if t is not None]
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +79,7 @@ def test_a_recording_reads_back_as_the_run_files_say(recorded) -> None:
             [lg[0] for lg in legs[i][1:]], abs=TOL
         )
         # One decision-series point per decision the result counts.
-        assert len(d[f"robots/{i}/series/decisions"]) == result["decisions"][i]
+        assert len(_times(d[f"robots/{i}/series/decisions"])) == result["decisions"][i]
         # The robot ends where the referee's legs put it at the end.
         t_last, row = d[f"robots/{i}/position"][-1]
         assert t_last == pytest.approx(result["t_end_s"], abs=TOL)
@@ -159,6 +160,35 @@ def test_replay_refuses_what_is_not_a_run_folder(tmp_path: Path, capsys) -> None
     assert "give a run folder" in capsys.readouterr().err
     assert main(["run", "case2", "--record", str(tmp_path / "x.txt")]) == 2
     assert "--record must name an .rrd file" in capsys.readouterr().err
+
+
+def test_run_view_serves_the_web_viewer_and_prints_its_address(tmp_path: Path, capsys) -> None:
+    web, grpc = _free_port(), _free_port()
+    argv = ["run", "case2", "--seed", "1", "--view", "--view-for", "0.5", "--web-port", str(web),
+            "--grpc-port", str(grpc), "--quiet", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["success"] is True  # stdout: the result only
+    assert f"viewer: open http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}" in (
+        out.err
+    )
+    assert main(["run", "case2", "--view-for", "3"]) == 2
+    assert "--view-for and --viewer go with --view" in capsys.readouterr().err
+
+
+async def test_a_wall_clock_mission_is_recorded_on_mission_time(tmp_path: Path) -> None:
+    spec = make_spec("case2", seed=1)
+    from swarm.mission.spec import MissionSpec
+
+    spec = MissionSpec(scenario=spec.scenario, run=spec.run, faults=spec.faults, clock="wall",
+                       speed=25.0)  # fmt: skip
+    out, viewer = await run_viewed(spec, 0, sink_options={"record": tmp_path / "w.rrd"})
+    viewer.close()
+    result = assemble_result(out)
+    d = read_rrd(tmp_path / "w.rrd")
+    assert sum(len(d[f"robots/{i}/plan"]) for i in range(5)) == result.messages_sent
+    (t_end, _), = d["referee/end"]  # fmt: skip
+    assert math.isclose(t_end, result.t_end_s, abs_tol=TOL)  # mission seconds, not wall time
 
 
 async def test_an_in_process_viewer_changes_nothing(tmp_path: Path) -> None:
