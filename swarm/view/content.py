@@ -73,6 +73,8 @@ ENTITY_TREE = (
 TIMELINE = "mission_time"
 SERIES = ("g", "h", "alpha")
 FOCUS_ROBOTS = 4
+OBSERVATIONS_SHOWN = 20_000
+"""Observations shown at once over the whole swarm (each robot its latest share, >= 200)."""
 """Knowledge views the blueprint lays out (the finder and the lowest ids)."""
 
 
@@ -300,8 +302,9 @@ class MissionView:
         self.advance(t)
 
     def observations(self, robot: int, t: float, X: np.ndarray, y: np.ndarray) -> None:
-        """A robot's own new observations (a Plan's, or a leg's samples): shown from ``t`` on,
-        with every earlier one, coloured on the true field's scale."""
+        """A robot's own new observations (a Plan's, or a leg's samples): shown from ``t`` on
+        with its earlier ones (its latest ``OBSERVATIONS_SHOWN / n_robots``, at least 200),
+        coloured on the true field's scale."""
         X, y = np.asarray(X, dtype=float).reshape(-1, 2), np.asarray(y, dtype=float).ravel()
         if not len(y):
             return
@@ -310,7 +313,13 @@ class MissionView:
         r.obs_y.append(y)
         r.n_obs += len(y)
         lo, hi = self.setup.value_range
+        # Each log repeats the robot's earlier observations (Rerun shows the latest value of
+        # an entity); past the cap only the most recent are shown, so big swarms stay cheap.
         allX, ally = np.concatenate(r.obs_X), np.concatenate(r.obs_y)
+        cap = max(200, OBSERVATIONS_SHOWN // max(1, self.setup.n_robots))
+        if len(ally) > cap:
+            allX, ally = allX[-cap:], ally[-cap:]
+            r.obs_X, r.obs_y = [allX], [ally]
         self._at(t)
         width = 0.004 * max(np.ptp(self.setup.bounds, axis=1))
         self.rec.log(
