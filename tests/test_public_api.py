@@ -17,6 +17,7 @@ PACKAGES = [
     "swarm.analysis",
     "swarm.cli",
     "swarm.testing",
+    "swarm.view",
 ]
 
 
