@@ -495,8 +495,10 @@ class Robot:
         sx, sy = (math.nan, math.nan) if star is None else (float(star[0]), float(star[1]))
         alpha = info.get("alpha", getattr(self.policy, "alpha", math.nan))
 
-        def num(v: Any) -> float:
-            v = math.nan if v is None else float(v)
+        def num(v: Any) -> float:  # a number, else NaN (None, or a policy's alpha "auto")
+            if isinstance(v, bool) or not isinstance(v, int | float | np.floating | np.integer):
+                return math.nan
+            v = float(v)
             return v if math.isfinite(v) else math.nan
 
         if state.decision_index == 0:

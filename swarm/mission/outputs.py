@@ -252,7 +252,7 @@ def snapshot_summary(out: MissionOutcome) -> list[dict]:
 
 
 def mission_title(scenario) -> str:
-    """``case2 · bayes-swarm α=0.4 · seed 1 · 5 robots`` (α only for a policy that takes it):
+    """``case2 · bayes-swarm α=auto · seed 1 · 5 robots`` (α only for a policy that takes it):
     the title of the figures and of the viewer's recording."""
     from swarm.mission.spec import policy_param
 
@@ -260,6 +260,8 @@ def mission_title(scenario) -> str:
     policy = scenario.policy.name
     if isinstance(alpha, int | float) and not isinstance(alpha, bool):
         policy += f" α={alpha:g}"
+    elif isinstance(alpha, str):  # "auto": the adaptive α
+        policy += f" α={alpha}"
     return f"{scenario.name} · {policy} · seed {scenario.seed} · {scenario.robots.count} robots"
 
 

@@ -292,7 +292,9 @@ def test_mission_titles_name_the_policy_alpha_seed_and_swarm_size():
 
     case2 = load_scenario("case2")
     assert mission_title(case2.with_overrides(seed=3)) == (
-        "case2 · bayes-swarm α=0.4 · seed 3 · 5 robots"
+        "case2 · bayes-swarm α=auto · seed 3 · 5 robots"
     )
+    fixed = case2.with_overrides(seed=3, alpha=0.4)
+    assert mission_title(fixed) == "case2 · bayes-swarm α=0.4 · seed 3 · 5 robots"
     walk = case2.with_overrides(policy="random-walk", robots=4)
     assert mission_title(walk) == "case2 · random-walk · seed 0 · 4 robots"  # no α to show

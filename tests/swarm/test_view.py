@@ -102,7 +102,7 @@ def test_a_recording_reads_back_as_the_run_files_say(recorded) -> None:
     assert t_end == pytest.approx(result["t_end_s"], abs=TOL)
     assert end["Points2D:labels"] == [f"found by robot {result['found_by']}"]
     texts = [row["TextLog:text"][0] for _t, row in d["log"]]
-    assert texts[0].startswith("start: case2 · bayes-swarm α=0.4 · seed 1 · 5 robots")
+    assert texts[0].startswith("start: case2 · bayes-swarm α=auto · seed 1 · 5 robots")
     # Every sample a robot broadcast is shown, each at the time it was broadcast.
     for i in range(n):
         shown = len(d[f"robots/{i}/observations"][-1][1]["Points2D:positions"])
@@ -117,7 +117,10 @@ def test_the_run_folder_has_the_decisions_and_the_knowledge_maps(recorded) -> No
     assert [per[i] for i in range(result["robots"])] == result["decisions"]
     first = [r for r in rows if r["decision"] == "0.0"]
     assert len(first) == result["robots"] and all(r["g"] == "" for r in first)  # Alg. 1: no g
-    assert {r["alpha"] for r in rows} == {"0.4"}
+    # The adaptive α: none at Alg. 1's fan-out, then the α each decision chose, in [0, 1].
+    assert all(r["alpha"] == "" for r in first)
+    chosen = [float(r["alpha"]) for r in rows if r["decision"] != "0.0"]
+    assert chosen and all(0.0 <= a <= 1.0 for a in chosen) and 1.0 in chosen  # a verifier
     with np.load(out / "knowledge.npz") as z:
         assert sorted(set(z["t"].tolist())) == pytest.approx([10.0, result["t_end_s"]])
         assert z["mean"].shape == z["std"].shape == (2 * result["robots"], 100, 100)
