@@ -35,7 +35,7 @@ from agents.brain.gp import GaussianProcess
 from agents.brain.knowledge import fit_knowledge_model, policy_knowledge_model
 from agents.brain.policy import DecisionState, Policy
 from agents.config import RobotConfig
-from agents.observations import ObservationLog
+from agents.observations import ObservationLog, ObservationStore
 from transport import keys
 from transport.bus import Bus
 from transport.clock import MissionOver, Participant
@@ -128,7 +128,9 @@ class Robot:
         self.faults = FaultInjector(config.faults or FaultConfig(), config.seed, config.robot)
         self.stats = RobotStats()
         self.position = np.asarray(config.start, dtype=float)
-        self._obs = ObservationLog()
+        # One store of observations per process and run, shared by the process's robots.
+        store = bus.local.setdefault(("observation-store", config.run), ObservationStore())
+        self._obs = ObservationLog(store=store)
         self.track = Track()  # the legs driven and the one under way
         self._peers: dict[int, _PeerPlan] = {}
         self._pending: list[tuple[float, int, int, Plan]] = []
@@ -212,8 +214,8 @@ class Robot:
     def _data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self._obs.arrays()
 
-    def _add(self, X: np.ndarray, y: np.ndarray, own: bool) -> None:
-        self._obs.add(X, y, own)
+    def _add(self, X: np.ndarray, y: np.ndarray, own: bool, key: Any = None) -> None:
+        self._obs.add(X, y, own, key)
 
     def position_at(self, t: float) -> np.ndarray:
         """Where this robot was (or is planned to be) at virtual time ``t``."""
@@ -431,7 +433,7 @@ class Robot:
             age = now - plan.t
             s.aoi_sum_s += age
             s.aoi_max_s = max(s.aoi_max_s, age)
-            self._add(plan.obs_X, plan.obs_y, own=False)
+            self._add(plan.obs_X, plan.obs_y, own=False, key=(sender, seq))
             dist = float(np.linalg.norm(np.subtract(plan.waypoint, plan.position)))
             old = self._peers.get(sender)
             if old is None or seq > old.seq:

@@ -47,3 +47,49 @@ def test_empty_log_and_mismatched_lengths() -> None:
     assert log.n_own() == 0
     with pytest.raises(ValueError, match="2 positions but 1 values"):
         log.add(np.zeros((2, 2)), np.zeros(1), True)
+
+
+def test_logs_sharing_a_store_see_exactly_what_each_was_given_and_keep_it_once() -> None:
+    from agents.observations import ObservationStore
+
+    rng = np.random.default_rng(1)
+    store = ObservationStore(capacity=4)
+    logs = [ObservationLog(capacity=1, store=store) for _ in range(5)]
+    given: list[list[tuple]] = [[] for _ in logs]
+    delivered = set()
+    messages = {
+        (s, q): (rng.normal(size=(10, 2)), rng.normal(size=10)) for s in range(5) for q in range(8)
+    }
+    for (sender, seq), (X, y) in messages.items():
+        for r, log in enumerate(logs):
+            if r == sender:
+                own_X, own_y = X + 0.001, y  # a robot keeps its exact samples, peers the codec's
+                log.add(own_X, own_y, True)
+                given[r].append((own_X, own_y, True))
+            elif rng.random() < 0.7:  # delivered to this robot (faults are per pair)
+                log.add(X, y, False, key=(sender, seq))
+                given[r].append((X, y, False))
+                delivered.add((sender, seq))
+    for log, chunks in zip(logs, given, strict=True):
+        X, y, own = log.arrays()
+        np.testing.assert_array_equal(X, np.concatenate([c[0] for c in chunks]))
+        np.testing.assert_array_equal(y, np.concatenate([c[1] for c in chunks]))
+        assert own.tolist() == [c[2] for c in chunks for _ in range(len(c[1]))]
+        assert log.n_own() == int(own.sum()) and not X.flags.writeable
+    # Each message is stored once, whoever got it, plus each robot's own copy of its samples.
+    assert len(store) == 10 * len(delivered) + 10 * len(messages)
+    assert len(store) < sum(len(log) for log in logs)
+
+
+def test_a_message_whose_content_differs_from_its_key_is_stored_apart() -> None:
+    from agents.observations import ObservationStore
+
+    store = ObservationStore()
+    a, b = ObservationLog(store=store), ObservationLog(store=store)
+    a.add(np.array([[1.0, 2.0]]), np.array([3.0]), False, key=(0, 1))
+    b.add(np.array([[1.0, 2.0]]), np.array([3.0]), False, key=(0, 1))
+    assert len(store) == 1  # shared
+    b.add(np.array([[9.0, 9.0]]), np.array([9.0]), False, key=(0, 1))  # a forged copy
+    assert len(store) == 2
+    np.testing.assert_array_equal(b.arrays()[0], [[1.0, 2.0], [9.0, 9.0]])
+    np.testing.assert_array_equal(a.arrays()[1], [3.0])
