@@ -469,6 +469,7 @@ def _bars(rows: Sequence[Row], group: Callable[[Row], Any], title: str, path: Pa
         stats = np.array([quartiles(time_over_bound(r) for r in cell.get((g, label), []))
                           for g in groups])  # fmt: skip
         ax_s.bar(pos, succ, width, label=label, color=f"C{k % 10}")
+        _mark_zero_success(ax_s, pos, succ, width)
         err = np.vstack([stats[:, 0] - stats[:, 1], stats[:, 2] - stats[:, 0]])
         ax_t.bar(pos, stats[:, 0], width, yerr=err, capsize=2, color=f"C{k % 10}")
     ax_s.set(ylabel="success rate", ylim=(0, 1.05))

@@ -615,12 +615,15 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
 - **Alpha does not transfer between arena sizes.** The paper's Table uses alpha 0.4 everywhere,
   yet its own Study 1 finds that case 4 needs a small alpha. With our acquisition terms (h in
   metres, g normalised), alpha 0.4 on the 48 m arena of case 4 tends to trap the swarm on a local
-  peak; the scenario's default alpha (0.1) is the fair setting and is reported separately.
+  peak, and a fixed alpha sets a capture radius around x̄* that depends on the arena
+  (docs/policies.md). The default is therefore the adaptive alpha (`auto`, issue 12), reported
+  next to every fixed one; before it, case 4 ran at a tuned 0.1.
   The window of alphas that always find the source on case 4 (Study 1) is wider and higher than
   the paper's (α < 0.02 there): the two terms' relative scale is not the authors' (their code's
   h and g were not reproduced, see docs/policies.md), so only the shape of the trade-off is
   comparable: too little exploration traps the swarm on a local peak, none at all never homes in.
-- **Study 2 at the paper's alpha 0.4 does not reproduce its trend.** On our case 4, alpha 0.4
+- **Study 2 at the paper's alpha 0.4 does not reproduce its trend.** The paper runs Study 2 at
+  alpha 0.4, which its own Study 1 finds too high for case 4. On our case 4, alpha 0.4
   leaves the swarm on a local peak at every size from 10 robots up, so completion time stays at
   the limit instead of falling by 41 %; the knowledge gain per robot does fall steeply with swarm
   size, as in the paper (each robot's path overlaps more with its peers' pseudo-inputs). At the
@@ -628,7 +631,9 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   to 100 robots have the paper's signs and sizes (trend table): completion time and decisions
   per robot fall steeply from 2 to 5 robots and slowly after, the paper's "saturation owing to
   the bounds on the arena", and the mapping error is not monotonic in swarm size, as the paper
-  also notes. Sizes from 30 up use 3 seeds (wall time), so their quartiles are rough.
+  also notes. A large relative change at a fixed alpha can come from a censored median (a 2-robot
+  median at the time limit makes the fall to 5 robots look steep). Sizes from 30 up use 3 seeds
+  (wall time), so their quartiles are rough.
 - **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
   in equal strips, one per robot (four quarters for four robots; five robots get five strips), so
   its completion time depends on where the source falls along the lanes of its strip, and it is

@@ -249,7 +249,8 @@ def add_parsers(sub: Any) -> None:
     p.add_argument("file", nargs="?", type=Path, help="a TOML sweep file")
     p.add_argument(
         "--study",
-        help="a predefined study: alpha, scalability, comparison, observability",
+        help="a predefined study: alpha, scalability, comparison, families, noise, floor, "
+        "observability",
     )
     p.add_argument("--quick", action="store_true", help="the study's small version (minutes)")
     p.add_argument("--scenario", help="scenario names or .toml paths, comma-separated")

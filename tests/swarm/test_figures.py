@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -237,3 +238,21 @@ def test_comparison_marks_censored_medians_and_zero_success(tmp_path: Path, monk
     assert zero[0].get_xdata()[0] == pytest.approx(
         ax_s.patches[3].get_x() + ax_s.patches[3].get_width() / 2
     )
+
+
+def test_generated_field_figures_mark_zero_success(tmp_path: Path, monkeypatch) -> None:
+    from swarm.analysis import figures
+
+    def row(scenario: str, alpha: Any, found: bool) -> dict:
+        return {"scenario": scenario, "policy": "bayes-swarm", "robots": 2, "alpha": alpha,
+                "seed": 0, "success": found, "completion_time_s": 20.0 if found else None,
+                "t_max_s": 40.0, "bound_s": 10.0, "status": "ok",
+                "run_key": f"{scenario}|{alpha}"}  # fmt: skip
+
+    rows = [row("gen-small-0", "auto", True), row("gen-small-0", 0.02, False)]
+    saved = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: saved.append(fig) or path)
+    figures.draw_families(rows, tmp_path)
+    ax_s = saved[0].axes[0]
+    zero = [ln for ln in ax_s.get_lines() if ln.get_gid() == "zero-success"]
+    assert len(zero) == 1 and zero[0].get_ydata()[0] == 0.0  # α = 0.02 found nothing
