@@ -298,16 +298,72 @@ class Schedule:
             return "finished"
         if not cands or cands[0][0] == math.inf:
             return None if self.running() else ("idle" if cands else "finished")
+        # Participants whose next send does not depend on who asks rule a candidate out in
+        # O(1); the exact check (O(participants)) only runs for the others. Same releases.
+        blockers = self._fixed_blockers() if self.parallel and len(cands) > 1 else None
         for key in cands:
             if key[0] == math.inf:
                 break
             pid = key[2]
             s = self.p[pid]
+            if blockers is not None and self._blocked(pid, s, key, blockers):
+                continue
             if self._safe(pid, s, key):
                 return self._release(pid, s, key)
             if not self.parallel:
                 break  # one at a time: only the earliest
         return None
+
+    def _fixed_blockers(self) -> tuple[dict[str, list[tuple[Key, int]]], list[tuple[Key, int]]]:
+        """Per stream, the two smallest next-send keys among live participants whose bound
+        (:meth:`_next_send`) is the same whoever asks: running, with a reported horizon, or
+        woken by no stream; and the same for those that send on any stream (``pubs`` None)."""
+        per: dict[str, list[tuple[Key, int]]] = {}
+        anywhere: list[tuple[Key, int]] = []
+
+        def keep(two: list[tuple[Key, int]], item: tuple[Key, int]) -> None:
+            two.append(item)
+            two.sort()
+            del two[2:]
+
+        for q, qs in self.p.items():
+            if qs.dead or qs.done:
+                continue
+            if qs.running is None and qs.horizon is None and qs.wake_on:
+                continue
+            item = (self._plain_next(q, qs), q)
+            if qs.pubs is None:
+                keep(anywhere, item)
+            else:
+                for stream in qs.pubs:
+                    keep(per.setdefault(stream, []), item)
+        return per, anywhere
+
+    def _blocked(
+        self,
+        pid: int,
+        s: _State,
+        key: Key,
+        blockers: tuple[dict[str, list[tuple[Key, int]]], list[tuple[Key, int]]],
+    ) -> bool:
+        """Whether a fixed blocker makes ``pid`` unsafe at ``key`` (exactly as :meth:`_safe`
+        would find for it; False says nothing)."""
+        per, anywhere = blockers
+        if s.subs is None:
+            checks = [(stream, two) for stream, two in per.items()]
+            checks.append(("*", anywhere))
+        else:
+            checks = [(stream, per.get(stream, [])) for stream in s.subs]
+            checks += [(stream, anywhere) for stream in s.subs]
+        for stream, two in checks:
+            lat = self._lat(stream)
+            for nxt, q in two:
+                if q == pid:
+                    continue
+                if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
+                    return True
+                break  # the smallest other than pid decides
+        return False
 
     def _release(self, pid: int, s: _State, key: Key) -> Release:
         t = key[0]
