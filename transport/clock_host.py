@@ -115,6 +115,9 @@ class ClockHost:
         self._subscribed: set[str] = set()
         # Releases waiting for their frames, by participant (several at once with lookahead).
         self._gates: dict[int, _Gate] = {}
+        # (stream, sender) whose frames some gate delivered since the last forgetting pass
+        self._to_forget: set[tuple[str, int]] = set()
+        self._gates_since_forget = 0
         self._refetch: asyncio.Task | None = None
         self._closed = False
         self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
@@ -306,24 +309,37 @@ class ClockHost:
                 if hi > lo:
                     batch.extend(self.store.frames(s, sender, lo, hi))
                     p.delivered[ks] = hi
-                    self._forget_delivered(s, sender)
+                    self._to_forget.add(ks)
             if batch:
                 p.inbox[s].extend(batch)
+        # Forgetting costs readers × senders; done once per round of this host's participants
+        # (amortised O(senders) a gate) instead of at every gate (O(readers × senders) a gate:
+        # 500 robots a host hearing 1000 senders spent most of their time here).
+        self._gates_since_forget += 1
+        if self._gates_since_forget >= len(self.participants):
+            self._forget_delivered()
         p._now = max(p._now, t)
         p.step = step
         self.stats["releases"] += 1
         if p._resume is not None and not p._resume.done():
             p._resume.set_result(None)
 
-    def _forget_delivered(self, stream: str, sender: int) -> None:
-        """Drop a sender's frames every local reader of ``stream`` has been given."""
-        readers = [
-            q.delivered.get((stream, sender), 0)
-            for q in self.participants.values()
-            if stream in q.streams and q.pid != sender and q.state != "done"
-        ]
-        if readers:
-            self.store.drop_below(stream, sender, min(readers))
+    def _forget_delivered(self) -> None:
+        """Drop the frames every local reader of their stream has been given, for the senders
+        delivered from since the last pass."""
+        self._gates_since_forget = 0
+        readers: dict[str, list[Participant]] = {}
+        for stream, sender in sorted(self._to_forget):
+            local = readers.get(stream)
+            if local is None:
+                local = readers[stream] = [
+                    q for q in self.participants.values()
+                    if stream in q.streams and q.state != "done"
+                ]  # fmt: skip
+            got = [q.delivered.get((stream, sender), 0) for q in local if q.pid != sender]
+            if got:
+                self.store.drop_below(stream, sender, min(got))
+        self._to_forget.clear()
 
     async def _refetch_missing(self) -> None:
         """While the gate waits, ask the senders again for what it waits for.
