@@ -323,6 +323,10 @@ class ClockHost:
         self.stats["releases"] += 1
         if p._resume is not None and not p._resume.done():
             p._resume.set_result(None)
+            # Released: it runs from here, though its coroutine resumes later. Until then a
+            # repeated release must not repeat its last report as if this step were answered
+            # (the coordinator would take the old wake for the new step's report).
+            p.state = "running"
 
     def _forget_delivered(self) -> None:
         """Drop the frames every local reader of their stream has been given, for the senders

@@ -22,9 +22,11 @@ from transport.vclock import Schedule, VirtualCoordinator
 SEED, N_WAKES = 7, 25
 
 
-async def _run_local(bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1, lookahead=None, par=True):
+async def _run_local(
+    bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1, lookahead=None, par=True, resend_s=0.5
+):
     coord = VirtualCoordinator(
-        bus, run_id, set(pids), record=True, lookahead=lookahead, parallel=par
+        bus, run_id, set(pids), record=True, lookahead=lookahead, parallel=par, resend_s=resend_s
     )
     hs = [ClockHost(bus, run_id) for _ in range(hosts)]
     takes: dict = {}
@@ -131,6 +133,23 @@ async def test_virtual_trace_equals_reference_heap(bus, run_id, n):
     assert log == ref_releases
     assert takes == ref_takes  # (2): each take holds exactly the messages sent before it
     assert stats["reason"] == "finished" and stats["events"] == n * N_WAKES
+
+
+async def test_a_release_delivered_twice_in_a_row_changes_nothing(bus, run_id, monkeypatch):
+    # The coordinator repeats a release that takes long (resend_s), and a host drains frames in
+    # bursts, so a repeat can arrive right after the gate opened, before the participant's
+    # coroutine resumed. The host used to repeat the participant's last report then, which the
+    # coordinator took as the new step's answer (with the old wake): the schedule diverged.
+    original = ClockHost._on_ctl_msg
+
+    def twice(self, msg):
+        original(self, msg)
+        original(self, msg)
+
+    monkeypatch.setattr(ClockHost, "_on_ctl_msg", twice)
+    pids = list(range(6))
+    _, log, takes = await _run_local(bus, run_id, pids, hosts=2)
+    assert (log, takes) == reference(pids, SEED, N_WAKES)
 
 
 async def test_two_hosts_on_one_bus(bus, run_id):
