@@ -18,7 +18,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -536,61 +536,58 @@ def _families(rows: Sequence[Row]) -> list[str]:
     return lines
 
 
+def _settings_table(
+    rows: Sequence[Row],
+    head: list[str],
+    setting: str,
+    order: Callable[[tuple], Any] | None = None,
+) -> list[str]:
+    """``head`` (title and text), then success, time over bound and completion time per
+    scenario family, swarm size, noise std and policy setting (column ``setting``)."""
+    ok = [r for r in _ok(rows) if r.get("bound_s")]
+    cells = _group(
+        ok,
+        lambda r: (family(r["scenario"]), r["robots"], r.get("noise_std") or 0.0,
+                   _setting_label(r)),
+    )  # fmt: skip
+    body = []
+    for fam, n, noise, label in sorted(cells, key=order):
+        g = cells[(fam, n, noise, label)]
+        body.append([fam, str(n), f"{noise:g}", label, _success(g), _tob(g), _med_iqr(g)])
+    return head + _table(
+        ["scenario", "robots", "noise std", setting, "success", "time / bound",
+         "completion time (s)"],
+        body,
+    )  # fmt: skip
+
+
 def _noise(rows: Sequence[Row]) -> list[str]:
     """Measurement noise as a study factor: success and time over bound per noise level."""
-    ok = [r for r in _ok(rows) if r.get("bound_s")]
-    lines = ["## Measurement noise", ""]
-    lines += [
+    head = [
+        "## Measurement noise",
+        "",
         "`field.noise_std` overridden per run (a sweep grid's `noise_std`); readings are the "
         "field plus Gaussian noise of that std (the source's amplitude is 1). Generated "
         "families pool their fields, the cases their seeds.",
         "",
     ]
-    body = []
-    for (fam, n, noise, label), g in sorted(
-        _group(
-            ok,
-            lambda r: (family(r["scenario"]), r["robots"], r.get("noise_std") or 0.0,
-                       _setting_label(r)),
-        ).items(),
-        key=lambda item: (item[0][0], item[0][1], item[0][2], item[0][3] != "bayes-swarm α=auto",
-                          item[0][3]),
-    ):  # fmt: skip
-        body.append([fam, str(n), f"{noise:g}", label, _success(g), _tob(g), _med_iqr(g)])
-    lines += _table(
-        ["scenario", "robots", "noise std", "policy", "success", "time / bound",
-         "completion time (s)"],
-        body,
-    )  # fmt: skip
-    return lines
+    return _settings_table(
+        rows, head, "policy", order=lambda k: (k[0], k[1], k[2], k[3] != "bayes-swarm α=auto", k[3])
+    )
 
 
 def _variants(rows: Sequence[Row]) -> list[str]:
     """Policy settings side by side (e.g. the GP noise floor ``noise_var_min``), paired seeds."""
-    ok = [r for r in _ok(rows) if r.get("bound_s")]
-    lines = ["## The GP noise floor", ""]
-    lines += [
+    head = [
+        "## The GP noise floor",
+        "",
         "Bayes-Swarm's `noise_var_min`: the lower bound of the fitted noise variance σ_n² in "
         "normalised units. 1e-6 is the default; 1e-4 is MATLAB fitrgp's floor "
         "(σ_n ≥ 1e-2·std(y)), which the paper's equations follow. Same seeds and fields for "
         "both (paired).",
         "",
     ]
-    body = []
-    for (fam, n, noise, label), g in sorted(
-        _group(
-            ok,
-            lambda r: (family(r["scenario"]), r["robots"], r.get("noise_std") or 0.0,
-                       _setting_label(r)),
-        ).items()
-    ):  # fmt: skip
-        body.append([fam, str(n), f"{noise:g}", label, _success(g), _tob(g), _med_iqr(g)])
-    lines += _table(
-        ["scenario", "robots", "noise std", "policy and setting", "success", "time / bound",
-         "completion time (s)"],
-        body,
-    )  # fmt: skip
-    return lines
+    return _settings_table(rows, head, "policy and setting")
 
 
 SECTIONS = {

@@ -38,36 +38,15 @@ def _one_error_line(p: subprocess.CompletedProcess) -> str:
 
 def test_result_records_its_provenance_and_the_folder_its_scenario(tmp_path: Path):
     out = tmp_path / "run"
-    p = run_cli(
-        "run",
-        "smoke",
-        "--seed",
-        "3",
-        "--param",
-        "refit_every=2",
-        "--out",
-        str(out),
-        "--json",
-        "--quiet",
-    )
+    args = ["run", "smoke", "--seed", "3", "--param", "refit_every=2", "--out", str(out)]
+    args += ["--json", "--quiet"]
+    p = run_cli(*args)
     assert p.returncode == 0, p.stderr
     printed = json.loads(p.stdout)
     stored = json.loads((out / "result.json").read_text())
     assert printed == stored
     prov = stored["provenance"]
-    assert prov["command"] == [
-        "swarm",
-        "run",
-        "smoke",
-        "--seed",
-        "3",
-        "--param",
-        "refit_every=2",
-        "--out",
-        str(out),
-        "--json",
-        "--quiet",
-    ]
+    assert prov["command"] == ["swarm", *args]
     assert prov["params"]["refit_every"] == 2 and prov["params"]["n_max"] == 400  # a default
     text = (out / "scenario.toml").read_text()
     assert prov["scenario_sha256"] == hashlib.sha256(text.encode()).hexdigest()

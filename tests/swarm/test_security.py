@@ -304,33 +304,10 @@ def test_run_with_tls_checks_the_roles_fit_the_mission(certs: Path):
     assert p.returncode == 2 and "must host robots 0-5" in p.stderr
     p = run_swarm("run", "case2", "--tls", str(certs), "--dry-run")
     assert p.returncode == 2 and "give --processes P" in p.stderr
-    p = run_swarm(
-        "agents",
-        "case2",
-        "--connect",
-        "tls/127.0.0.1:9",
-        "--run",
-        "r",
-        "--robots",
-        "0-3",
-        "--tls",
-        str(certs),
-    )
+    agents = ["agents", "case2", "--connect", "tls/127.0.0.1:9", "--run", "r", "--robots", "0-3"]
+    p = run_swarm(*agents, "--tls", str(certs))
     assert p.returncode == 2 and "hosts exactly robots 0-3" in p.stderr
-    p = run_swarm(
-        "agents",
-        "case2",
-        "--connect",
-        "tls/127.0.0.1:9",
-        "--run",
-        "r",
-        "--robots",
-        "0-3",
-        "--tls",
-        str(certs),
-        "--role",
-        "agents-0",
-    )
+    p = run_swarm(*agents, "--tls", str(certs), "--role", "agents-0")
     assert p.returncode == 2 and "may not speak for robots 3" in p.stderr
 
 
