@@ -171,18 +171,20 @@ class Robot:
         gx, gy = np.meshgrid(xs, ys)
         pts = np.column_stack([gx.ravel(), gy.ravel()])
         model = self.knowledge_model()
+        std: np.ndarray | None
         if model is None:
-            mean = np.zeros(len(pts))
-            std = np.ones(len(pts))
-        else:
+            mean, std = np.zeros(len(pts)), np.ones(len(pts))
+        elif q.std:
             mean, std = model.predict(pts, return_std=True)
+        else:
+            mean, std = model.predict(pts), None
         reply = KnowledgeReply(
             run=self.cfg.run,
             sender=self.cfg.robot,
             seq=0,
             t=self.p.now(),
             mean=np.asarray(mean).reshape(q.ny, q.nx),
-            std=np.maximum(np.asarray(std), 0.0).reshape(q.ny, q.nx),
+            std=None if std is None else np.maximum(np.asarray(std), 0.0).reshape(q.ny, q.nx),
             n_obs=len(self._obs),
             decisions=self.stats.decisions,
         )

@@ -302,8 +302,10 @@ class Simulator:
         track = self.tracks.get(robot)
         return track.legs.length(min(t_end, self.stop_time(robot))) if track is not None else 0.0
 
-    async def query_knowledge(self, robot: int, n: int = 100, timeout_s: float = 10.0):
-        """The robot's GP mean on an n x n grid, or None if it does not answer."""
+    async def query_knowledge(
+        self, robot: int, n: int = 100, timeout_s: float = 10.0, std: bool = True
+    ):
+        """The robot's GP mean (and ``std``) on an n x n grid, or None if it does not answer."""
         q = KnowledgeQuery(
             run=self.run_id,
             sender=keys.SIM_ID,
@@ -312,6 +314,7 @@ class Simulator:
             bounds=self.scenario.arena.bounds,
             nx=n,
             ny=n,
+            std=std,
         )
         replies = await self.bus.query(
             keys.knowledge(self.run_id, robot), self.codec.encode(q), timeout_s=timeout_s

@@ -361,11 +361,14 @@ class KnowledgeQuery(Message):
         bounds: ``((xmin, xmax), (ymin, ymax))`` of the grid, min < max.
         nx, ny: grid points per axis, 1..MAX_GRID; cell (j, i) is at
             ``(linspace(xmin, xmax, nx)[i], linspace(ymin, ymax, ny)[j])``.
+        std: also the standard deviation (False: the mean only, about half the robot's work
+            on a 100 x 100 grid; the reply's ``std`` is then None).
     """
 
     bounds: BoundsField
     nx: GridSize
     ny: GridSize
+    std: bool = True
 
 
 class KnowledgeReply(Message):
@@ -373,18 +376,20 @@ class KnowledgeReply(Message):
 
     Attributes:
         mean: (ny, nx) predictive mean.
-        std: (ny, nx) predictive standard deviation (>= 0).
+        std: (ny, nx) predictive standard deviation (>= 0), or None if the query did not ask.
         n_obs: observations in the model.
         decisions: decisions taken so far.
     """
 
     mean: Grid
-    std: Grid
+    std: Grid | None = None
     n_obs: Count
     decisions: Count
 
     @model_validator(mode="after")
     def _consistent(self) -> Self:
+        if self.std is None:
+            return self
         if self.mean.shape != self.std.shape:
             raise ValueError(f"mean {self.mean.shape} and std {self.std.shape} must have one shape")
         if not (self.std >= 0).all():

@@ -448,10 +448,9 @@ def cmd_hub(args: argparse.Namespace) -> int:
 
 def run_async(coro) -> Any:
     """Run ``coro`` to completion with one BLAS thread in this process."""
-    from agents.blas import pin_one_blas_thread
+    from swarm.mission.runner import run_pinned
 
-    pin_one_blas_thread()
-    return asyncio.run(coro)
+    return run_pinned(coro)
 
 
 COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {

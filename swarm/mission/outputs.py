@@ -21,7 +21,7 @@ import numpy as np
 
 from swarm.errors import OutputError
 from swarm.mission.result import MissionResult
-from swarm.mission.runner import MissionOutcome
+from swarm.mission.runner import KNOWLEDGE_ROBOTS, MissionOutcome
 from swarm.mission.spec import MissionSpec
 from transport.messages import DECISION_COLUMNS, EVENT_COLUMNS
 
@@ -127,8 +127,6 @@ def clear_out_dir(out: Path) -> list[Path]:
 LEG_COLUMNS = ["robot", "leg", "t_start_s", "t_end_s", "x0_m", "y0_m", "x1_m", "y1_m"]
 MESSAGE_COLUMNS = list(EVENT_COLUMNS)
 DECISIONS_COLUMNS = ["robot", *DECISION_COLUMNS]
-KNOWLEDGE_ROBOTS = 16
-"""knowledge.npz keeps the maps of this many robots (the lowest ids, and the finder)."""
 
 
 def write_outputs(
@@ -208,7 +206,7 @@ def knowledge_frames(
     finder are kept (what knowledge.npz and the viewer show)."""
     t_end = float(out.end.t_end) if out.end is not None else float(out.simulator.t_max)
     moments = [*sorted(out.snapshots.items()), (t_end, out.knowledge)]
-    ids = sorted({i for _t, replies in moments for i in replies})
+    ids = sorted({i for _t, rs in moments for i, k in rs.items() if k.std is not None})
     keep = set(ids[:max_robots])
     if out.end is not None and out.end.robot is not None:
         keep.add(out.end.robot)
@@ -216,7 +214,7 @@ def knowledge_frames(
         (float(t), i, np.asarray(k.mean), np.asarray(k.std))
         for t, replies in moments
         for i, k in sorted(replies.items())
-        if i in keep
+        if i in keep and k.std is not None
     ]
 
 
@@ -280,7 +278,9 @@ def _figures(out: MissionOutcome, out_dir: Path) -> list[Path]:
     name = mission_title(out.spec.scenario)
     # One σ colour scale for every map of the run, so timed snapshots compare.
     moments = [*sorted(out.snapshots.items()), (t_end, out.knowledge)]
-    std_limit = max(float(np.max(k.std)) for _t, rs in moments for k in rs.values())
+    std_limit = max(
+        float(np.max(k.std)) for _t, rs in moments for k in rs.values() if k.std is not None
+    )
 
     def snapshot(path: Path, t: float, who: int, k) -> Path:
         return plot_snapshot(

@@ -13,9 +13,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass, field
-from typing import Any
+from functools import partial
+from typing import Any, TypeVar
 
 from agents.blas import pin_one_blas_thread
 from scenarios.simulator import SIM_STREAMS, Simulator
@@ -30,15 +31,24 @@ from transport.messages import KnowledgeReply, MissionEnd
 from transport.presence import Presence, participant_of
 from transport.vclock import VirtualCoordinator
 
+T = TypeVar("T")
+
 __all__ = [
+    "KNOWLEDGE_ROBOTS",
     "MissionOutcome",
     "ProgressFn",
     "StartFn",
     "run_mission",
     "run_mission_sync",
+    "run_pinned",
 ]
 
 log = logging.getLogger(__name__)
+
+KNOWLEDGE_ROBOTS = 16
+"""Robots whose end-of-mission knowledge has its std too (the lowest live ids, and the finder):
+the maps knowledge.npz, the figures and the viewer show. The others send their mean only
+(all the mapping RMSE needs; the std is half of a robot's work on a 100 x 100 grid)."""
 
 ProgressFn = Callable[[float, dict[str, Any]], None]
 """Called now and then with (mission time, counters) for a progress bar."""
@@ -183,7 +193,9 @@ async def run_mission(
             coord_stats, started = await run.until_end(timeout_s, join_timeout_s, progress)
             gone = set(coord_stats.get("dead", [])) | set(lost)
             alive_ids = [i for i in range(n) if i not in gone]
-            reports, knowledge = await _collect(sim, where.groups(alive_ids, n))
+            finder = sim.end.robot if sim.end is not None else None
+            with_std = {*alive_ids[:KNOWLEDGE_ROBOTS], *([finder] if finder is not None else [])}
+            reports, knowledge = await _collect(sim, where.groups(alive_ids, n), with_std)
         finally:
             outages.close()
             frames, held = host.store.held()
@@ -354,9 +366,10 @@ class OutageLog:
 
 
 async def _collect(
-    sim: Simulator, groups: list[list[int]]
+    sim: Simulator, groups: list[list[int]], with_std: set[int]
 ) -> tuple[dict[int, Any], dict[int, KnowledgeReply]]:
-    """Every live robot's report and knowledge, one robot at a time per hosting process.
+    """Every live robot's report and knowledge (its std too for ``with_std``), one robot at a
+    time per hosting process.
 
     A robot answers on its process's event loop (a 100x100 GP prediction, ~0.2 s), so asking
     100 robots of one process at once made the last ones miss the query timeout. A robot that
@@ -379,7 +392,7 @@ async def _collect(
             rep = await ask(sim.query_report, i)
             if rep is not None:
                 reports[i] = rep
-            k = await ask(sim.query_knowledge, i)
+            k = await ask(partial(sim.query_knowledge, std=i in with_std), i)
             if k is not None:
                 knowledge[i] = k
 
@@ -399,5 +412,22 @@ def run_mission_sync(
     spec: MissionSpec, placement: Placement | int = 0, **kw: Any
 ) -> MissionOutcome:
     """:func:`run_mission` from synchronous code, with one BLAS thread in this process."""
+    return run_pinned(run_mission(spec, placement, **kw))
+
+
+def run_pinned(coro: Coroutine[Any, Any, T]) -> T:
+    """Run ``coro`` to completion with one BLAS thread in this process.
+
+    The result is handed out of the event loop's main task rather than returned by it: on
+    Python 3.11, ``asyncio.run`` formats its SIGINT handler, whose text holds the main task and
+    so the task's result (a mission outcome with every robot's arrays: seconds at hundreds of
+    robots) when it restores the handler.
+    """
     pin_one_blas_thread()
-    return asyncio.run(run_mission(spec, placement, **kw))
+    box: list[T] = []
+
+    async def main() -> None:
+        box.append(await coro)
+
+    asyncio.run(main())
+    return box[0]

@@ -159,7 +159,7 @@ async def finish_from_robots(
                 frames.append((t_end, i, np.asarray(k.mean), np.asarray(k.std)))
                 break
 
-    from swarm.mission.outputs import KNOWLEDGE_ROBOTS
+    from swarm.mission.runner import KNOWLEDGE_ROBOTS
 
     for i in range(n_robots):
         await one(i)
