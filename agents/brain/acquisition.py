@@ -123,11 +123,15 @@ def _newton_ascent(
         h01 = np.where(free[:, 0] & free[:, 1], H[a, 0, 1], 0.0)
         det = h00 * h11 - h01 * h01
         newton = (h00 < 0.0) & (det > 0.0)  # negative definite
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             p = -np.stack([h11 * gf[:, 0] - h01 * gf[:, 1], h00 * gf[:, 1] - h01 * gf[:, 0]], 1)
             p /= det[:, None]
             gn = np.hypot(gf[:, 0], gf[:, 1])
             p = np.where(newton[:, None], p, gf * (ra / gn)[:, None])
+        # A gradient so small that r / |g| overflows: the same step along the unit direction.
+        tiny = ~newton & (gn > 0.0) & ~np.isfinite(p).all(axis=1)
+        if tiny.any():
+            p[tiny] = (gf[tiny] / gn[tiny, None]) * ra[tiny, None]
         p[gn == 0.0] = 0.0
         pn = np.hypot(p[:, 0], p[:, 1])
         cap = pn > ra

@@ -176,3 +176,21 @@ def test_newton_ascent_matches_lbfgsb_inside_and_on_the_boundary(shift):
         assert np.all(np.abs(grad[free]) <= 1e-6 * max(1.0, abs(m)))
     if shift != (0.0, 0.0):
         np.testing.assert_allclose(Z[k], hi, atol=1e-12)  # the corner
+
+
+def test_newton_ascent_from_where_the_gradient_underflows_stays_finite():
+    # Starts ~37 length scales from the data: |∇μ| is a subnormal number, so r / |∇μ| overflows;
+    # the step must still go along the gradient (or nowhere), never become NaN.
+    from agents.brain.acquisition import _newton_ascent
+
+    X = np.array([[0.0, 0.0], [0.5, 0.2], [0.2, 0.6]])
+    y = np.array([1.0, 0.8, 0.5])
+    g = GaussianProcess(1.0, 1.0, 1e-4, length_scale_bounds=(1.0, 1.0)).fit(X, y)
+    lo, hi = np.array([-50.0, -50.0]), np.array([50.0, 50.0])
+    starts = np.array([[38.4, 0.0], [0.0, -38.0], [38.45, 0.1]])
+    _, grad = g.predict_mean_grad(starts[0])
+    assert 0.0 < np.hypot(*grad) < 1e-309  # the case under test: 0.5 / |g| overflows
+    with np.errstate(over="raise", invalid="raise"):
+        Z, mu = _newton_ascent(g, starts.copy(), lo, hi, radius=0.5, tol_m=1e-6)
+    assert np.isfinite(Z).all() and np.isfinite(mu).all()
+    assert np.all((lo <= Z) & (hi >= Z))
