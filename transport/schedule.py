@@ -8,6 +8,7 @@ Feed it the participants' reports and deaths, ask :meth:`Schedule.next` for the 
 from __future__ import annotations
 
 import bisect
+import heapq
 import math
 from dataclasses import dataclass, field
 
@@ -94,18 +95,41 @@ class Schedule:
         self.lookahead = {k: float(v) for k, v in (lookahead or {}).items() if v > 0}
         self.death_lag = self.lookahead.get(death_stream, 0.0)
         self.parallel = parallel and bool(self.lookahead)
+        # Indexes kept up to date at every change of a participant (:meth:`_index`), so that
+        # :meth:`next` costs O(changes) instead of O(participants) (1000 robots: a report cost
+        # the coordinator ~25 ms of sorting and scanning).
+        self._running: set[int] = set()
+        self._dead: list[tuple[Key, int]] = []  # (death key, pid), in the order they died
+        # Candidates (live, not running): those woken by no stream, sorted by their due key;
+        # those woken by streams (the simulator) have a due key that moves with others' sends.
+        self._static: list[Key] = []
+        self._woken: set[int] = set()
+        # Live participants by next-send key (:meth:`_plain_next`): all of them, those sending
+        # on each stream, those sending on any (``pubs`` None); and the same for the "fixed"
+        # ones (whose bound is the same whoever asks, :meth:`_fixed`); the others by stream.
+        self._live: list[tuple[Key, int]] = []
+        self._pub: dict[str, list[tuple[Key, int]]] = {}
+        self._pub_any: list[tuple[Key, int]] = []
+        self._fix: dict[str, list[tuple[Key, int]]] = {}
+        self._fix_any: list[tuple[Key, int]] = []
+        self._unfixed: set[int] = set()
+        self._wpub: dict[str, set[int]] = {}  # live, woken by a stream, no horizon: by pub
+        self._wpub_any: set[int] = set()
+        self._subs_live: dict[frozenset[str] | None, int] = {}  # live participants per subs
+        self._entry: dict[int, tuple] = {}  # pid -> what :meth:`_index` filed it under
+        for pid in sorted(self.roster):
+            self._index(pid)
 
     # -- reports ----------------------------------------------------------------------------
 
     @property
     def outstanding(self) -> int | None:
         """A participant released and not yet reported back (the lowest id), or None."""
-        running = [p for p, s in self.p.items() if s.running is not None]
-        return min(running) if running else None
+        return min(self._running) if self._running else None
 
     def running(self) -> list[int]:
         """The participants released and not yet reported back."""
-        return sorted(p for p, s in self.p.items() if s.running is not None)
+        return sorted(self._running)
 
     def on_report(
         self,
@@ -148,10 +172,13 @@ class Schedule:
             s.dead, s.alive = True, False
             s.death = at if answered else (self.t, s.priority, pid)
             s.running = None
+            self._dead.append((s.death, pid))
+            self._index(pid)
             return
         s.done = s.done or bool(done)
         if answered:
             s.running = None  # answered (or gave up: a failed gate reports it done)
+        self._index(pid)
 
     def on_alive(self, pid: int, alive: bool) -> None:
         s = self.p.get(pid)
@@ -163,6 +190,8 @@ class Schedule:
             s.dead = True  # sent counts stay frozen at its last report
             s.death = (self.frontier(), s.priority, pid)
             s.running = None
+            self._dead.append((s.death, pid))
+            self._index(pid)
 
     def ready(self) -> bool:
         if not self.started:
@@ -197,6 +226,73 @@ class Schedule:
             t = min(t, max(self._first_undelivered(pid, s, stream), self.t))
         return (t, s.priority, pid)
 
+    @staticmethod
+    def _fixed(qs: _State) -> bool:
+        """Whether ``q``'s next-send bound (:meth:`_next_send`) is the same whoever asks:
+        running, with a reported horizon, or woken by no stream."""
+        return qs.running is not None or qs.horizon is not None or not qs.wake_on
+
+    def _index(self, pid: int) -> None:
+        """File ``pid`` anew in the indexes after a change of its state."""
+        old = self._entry.pop(pid, None)
+        if old is not None:
+            cand, item, pubs, fixed, woken_pub, subs = old
+            if cand is not None:
+                _remove(self._static, cand)
+            self._woken.discard(pid)
+            self._unfixed.discard(pid)
+            _remove(self._live, item)
+            for lst in self._lists(self._pub, self._pub_any, pubs):
+                _remove(lst, item)
+            if fixed:
+                for lst in self._lists(self._fix, self._fix_any, pubs):
+                    _remove(lst, item)
+            if woken_pub:
+                for st in self._sets(pubs):
+                    st.discard(pid)
+            self._subs_live[subs] -= 1
+        s = self.p[pid]
+        if s.running is not None:
+            self._running.add(pid)
+        else:
+            self._running.discard(pid)
+        if s.dead or s.done:
+            return
+        cand: Key | None = None
+        if s.running is None:
+            if s.wake_on:
+                self._woken.add(pid)
+            else:
+                cand = (s.wake, s.priority, pid)
+                bisect.insort(self._static, cand)
+        item = (self._plain_next(pid, s), pid)
+        bisect.insort(self._live, item)
+        for lst in self._lists(self._pub, self._pub_any, s.pubs):
+            bisect.insort(lst, item)
+        fixed = self._fixed(s)
+        if fixed:
+            for lst in self._lists(self._fix, self._fix_any, s.pubs):
+                bisect.insort(lst, item)
+        else:
+            self._unfixed.add(pid)
+        woken_pub = bool(s.wake_on) and s.horizon is None
+        if woken_pub:
+            for st in self._sets(s.pubs):
+                st.add(pid)
+        self._subs_live[s.subs] = self._subs_live.get(s.subs, 0) + 1
+        self._entry[pid] = (cand, item, s.pubs, fixed, woken_pub, s.subs)
+
+    @staticmethod
+    def _lists(per: dict[str, list], anywhere: list, pubs: frozenset[str] | None) -> list[list]:
+        if pubs is None:
+            return [anywhere]
+        return [per.setdefault(stream, []) for stream in pubs]
+
+    def _sets(self, pubs: frozenset[str] | None) -> list[set[int]]:
+        if pubs is None:
+            return [self._wpub_any]
+        return [self._wpub.setdefault(stream, set()) for stream in pubs]
+
     def _next_send(self, q: int, qs: _State, exclude: int) -> Key:
         """The earliest event at which ``q`` may still send (a lower bound), as seen by
         ``exclude`` (whose own future frames come after its own event)."""
@@ -205,24 +301,23 @@ class Schedule:
         if qs.horizon is not None:
             return (qs.horizon, qs.priority, q)
         best: Key = (qs.wake, qs.priority, q)
+        skip = (q, exclude)
         for stream in qs.wake_on:  # woken by a frame: right after its sender's event
             lat = self._lat(stream)
             first = self._first_undelivered(q, qs, stream)
             if first < math.inf:
                 best = min(best, (first, qs.priority, q) if lat else (first, -math.inf, q))
-            for r, rs in self.p.items():
-                if r in (q, exclude) or rs.dead or rs.done:
-                    continue
-                if rs.pubs is None or stream in rs.pubs:
-                    # A sender that may itself be woken early bounds nothing: use the earliest
-                    # event of anyone else (conservative; the simulator reports a horizon).
-                    k = (
-                        min(self._plain_next(u, us) for u, us in self.p.items()
-                            if u not in (q, exclude) and not (us.dead or us.done))
-                        if rs.wake_on and rs.horizon is None
-                        else self._plain_next(r, rs)
-                    )  # fmt: skip
-                    best = min(best, (k[0] + lat, qs.priority, q) if lat else k)
+            # Whoever may send on the stream bounds it: the earliest of them, or, if one of
+            # them may itself be woken early (no horizon), the earliest of anyone
+            # (conservative; the simulator reports a horizon).
+            woken = _any_but(self._wpub.get(stream, ()), skip) or _any_but(self._wpub_any, skip)
+            if woken:
+                k = _first_but(self._live, skip)
+            else:
+                ks = (_first_but(self._pub.get(stream, []), skip), _first_but(self._pub_any, skip))
+                k = min((x for x in ks if x is not None), default=None)
+            if k is not None:
+                best = min(best, (k[0] + lat, qs.priority, q) if lat else k)
         return best
 
     def _plain_next(self, r: int, rs: _State) -> Key:
@@ -233,16 +328,23 @@ class Schedule:
         return (rs.wake, rs.priority, r)
 
     def _safe(self, pid: int, s: _State, key: Key) -> bool:
-        for q, qs in self.p.items():
-            if q == pid or qs.dead or qs.done:
+        """Whether no other participant can still send ``pid`` a frame it is owed at ``key``.
+
+        The fixed participants (:meth:`_fixed`) are checked through the indexes (only the
+        earliest of them on each stream matters); the others one by one."""
+        if self._blocked(pid, s, key):
+            return False
+        for q in self._unfixed:
+            if q == pid:
                 continue
+            qs = self.p[q]
             # Unknown reads or sends depend on everything (as a stream of latency 0 would).
             if s.subs is None and qs.pubs is None:
-                shared: set[str] = {"*"}
+                shared: set[str] | frozenset[str] = {"*"}
             elif s.subs is None:
-                shared = set(qs.pubs)
+                shared = qs.pubs  # type: ignore[assignment]
             elif qs.pubs is None:
-                shared = set(s.subs)
+                shared = s.subs
             else:
                 shared = s.subs & qs.pubs
             if not shared:
@@ -287,77 +389,66 @@ class Schedule:
 
         Call it again after each release: with lookahead more than one may be safe at once.
         """
-        if not self.ready() or (not self.parallel and self.running()):
+        if not self.ready() or (not self.parallel and self._running):
             return None  # without lookahead: one participant at a time, as a reference heap
-        cands = sorted(
-            self._due(p, s)
-            for p, s in self.p.items()
-            if not (s.dead or s.done or s.running is not None)
-        )
-        if not cands and not self.running():
-            return "finished"
-        if not cands or cands[0][0] == math.inf:
-            return None if self.running() else ("idle" if cands else "finished")
-        # Participants whose next send does not depend on who asks rule a candidate out in
-        # O(1); the exact check (O(participants)) only runs for the others. Same releases.
-        blockers = self._fixed_blockers() if self.parallel and len(cands) > 1 else None
-        for key in cands:
-            if key[0] == math.inf:
+        woken = sorted(self._due(p, self.p[p]) for p in self._woken)
+        first = min(self._static[:1] + woken[:1], default=None)
+        if first is None:
+            return None if self._running else "finished"
+        if first[0] == math.inf:
+            return None if self._running else "idle"
+        if not self.parallel:  # one at a time: only the earliest
+            s = self.p[first[2]]
+            return self._release(first[2], s, first) if self._safe(first[2], s, first) else None
+        # Candidates in key order, up to the first key that a fixed participant blocks for
+        # every candidate of every kind (past it they are all unsafe): same releases as
+        # checking each one, in O(candidates before that key).
+        bounds = {subs: self._bound(subs) for subs, n in self._subs_live.items() if n}
+        stop = max(bounds.values())
+        for key in heapq.merge(self._static, woken):
+            if key >= stop or key[0] == math.inf:
                 break
             pid = key[2]
             s = self.p[pid]
-            if blockers is not None and self._blocked(pid, s, key, blockers):
+            if key >= bounds[s.subs]:
                 continue
             if self._safe(pid, s, key):
                 return self._release(pid, s, key)
-            if not self.parallel:
-                break  # one at a time: only the earliest
         return None
 
-    def _fixed_blockers(self) -> tuple[dict[str, list[tuple[Key, int]]], list[tuple[Key, int]]]:
-        """Per stream, the two smallest next-send keys among live participants whose bound
-        (:meth:`_next_send`) is the same whoever asks: running, with a reported horizon, or
-        woken by no stream; and the same for those that send on any stream (``pubs`` None)."""
-        per: dict[str, list[tuple[Key, int]]] = {}
-        anywhere: list[tuple[Key, int]] = []
-
-        def keep(two: list[tuple[Key, int]], item: tuple[Key, int]) -> None:
-            two.append(item)
-            two.sort()
-            del two[2:]
-
-        for q, qs in self.p.items():
-            if qs.dead or qs.done:
-                continue
-            if qs.running is None and qs.horizon is None and qs.wake_on:
-                continue
-            item = (self._plain_next(q, qs), q)
-            if qs.pubs is None:
-                keep(anywhere, item)
-            else:
-                for stream in qs.pubs:
-                    keep(per.setdefault(stream, []), item)
-        return per, anywhere
-
-    def _blocked(
-        self,
-        pid: int,
-        s: _State,
-        key: Key,
-        blockers: tuple[dict[str, list[tuple[Key, int]]], list[tuple[Key, int]]],
-    ) -> bool:
-        """Whether a fixed blocker makes ``pid`` unsafe at ``key`` (exactly as :meth:`_safe`
-        would find for it; False says nothing)."""
-        per, anywhere = blockers
-        if s.subs is None:
-            checks = [(stream, two) for stream, two in per.items()]
-            checks.append(("*", anywhere))
+    def _bound(self, subs: frozenset[str] | None) -> Key:
+        """The least key from which every candidate reading ``subs`` is blocked by a fixed
+        participant, whichever candidate it is (the second earliest decides: the earliest may
+        be the candidate itself)."""
+        if subs is None:
+            checks = [(stream, lst) for stream, lst in self._fix.items()]
+            checks.append(("*", self._fix_any))
         else:
-            checks = [(stream, per.get(stream, [])) for stream in s.subs]
-            checks += [(stream, anywhere) for stream in s.subs]
-        for stream, two in checks:
+            checks = [(stream, self._fix.get(stream, [])) for stream in subs]
+            checks += [(stream, self._fix_any) for stream in subs]
+        bound: Key = (math.inf, math.inf, math.inf)  # type: ignore[assignment]
+        for stream, lst in checks:
+            if len(lst) < 2:
+                continue
+            nxt = lst[1][0]
             lat = self._lat(stream)
-            for nxt, q in two:
+            # blocked: key > nxt (no latency; keys are (time, int, int)), key[0] >= nxt[0] + lat
+            b = (nxt[0], nxt[1], nxt[2] + 1) if lat == 0 else (nxt[0] + lat, -math.inf, -math.inf)
+            bound = min(bound, b)
+        return bound
+
+    def _blocked(self, pid: int, s: _State, key: Key) -> bool:
+        """Whether a fixed participant makes ``pid`` unsafe at ``key`` (exactly as checking
+        each of them would find: on each stream it reads, the earliest other than itself)."""
+        if s.subs is None:
+            checks = [(stream, lst) for stream, lst in self._fix.items()]
+            checks.append(("*", self._fix_any))
+        else:
+            checks = [(stream, self._fix.get(stream, [])) for stream in s.subs]
+            checks += [(stream, self._fix_any) for stream in s.subs]
+        for stream, lst in checks:
+            lat = self._lat(stream)
+            for nxt, q in lst:
                 if q == pid:
                     continue
                 if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
@@ -370,11 +461,12 @@ class Schedule:
         self.t = max(self.t, t)
         s.released = s.step + 1
         s.running = t
+        self._index(pid)
         cut = self._cut(pid, s, key)
         for stream, per in cut.items():
             s.delivered.setdefault(stream, {}).update(per)
         self.events += 1
-        running = sum(1 for x in self.p.values() if x.running is not None)
+        running = len(self._running)
         self.max_running = max(self.max_running, running)
         self.sum_running += running
         if self.log is not None:
@@ -382,10 +474,25 @@ class Schedule:
         dead = tuple(
             sorted(
                 q
-                for q, qs in self.p.items()
-                if qs.dead
-                and qs.death is not None
-                and (qs.death < key if self.death_lag == 0 else qs.death[0] + self.death_lag <= t)
+                for death, q in self._dead
+                if (death < key if self.death_lag == 0 else death[0] + self.death_lag <= t)
             )
         )
         return Release(pid, s.host, t, s.released, cut, dead)
+
+
+def _remove(lst: list, item: object) -> None:
+    """Remove ``item`` from the sorted list ``lst`` (it is there)."""
+    del lst[bisect.bisect_left(lst, item)]
+
+
+def _first_but(lst: list[tuple[Key, int]], skip: tuple[int, int]) -> Key | None:
+    """The least key in the sorted ``lst`` whose participant is not in ``skip``."""
+    for k, q in lst:
+        if q not in skip:
+            return k
+    return None
+
+
+def _any_but(ids: set[int] | tuple, skip: tuple[int, int]) -> bool:
+    return len(ids) > 2 or any(q not in skip for q in ids)
