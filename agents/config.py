@@ -34,6 +34,9 @@ class RobotConfig:
         plan_expiry_s: a peer's plan is forgotten when this long past its planned arrival with
             no newer plan (the peer may be out of range). Peers the clock reports dead
             (``Participant.lost``, from liveliness) are dropped at once.
+        message_log: which received messages the message log keeps (messages.csv): ``"all"``,
+            ``"heard"`` (all but those dropped for range: a receiver out of range hears
+            nothing) or ``"off"``; the counters count every message either way.
     """
 
     run: str
@@ -50,3 +53,4 @@ class RobotConfig:
     crash_at_s: float | None = None
     field_timeout_s: float = 10.0
     plan_expiry_s: float = 30.0
+    message_log: str = "all"

@@ -36,6 +36,7 @@ from agents.brain.knowledge import fit_knowledge_model, policy_knowledge_model
 from agents.brain.policy import DecisionState, Policy
 from agents.config import RobotConfig
 from agents.observations import ObservationLog, ObservationStore
+from agents.rowlog import RowLog
 from transport import keys
 from transport.bus import Bus
 from transport.clock import MissionOver, Participant
@@ -44,6 +45,7 @@ from transport.errors import DecodeError
 from transport.faults import FaultConfig, FaultInjector
 from transport.geometry import Segment, Track, leg_samples
 from transport.messages import (
+    EVENT_COLUMNS,
     MAX_DECISION_ROWS,  # decision-log rows a robot keeps (decisions.csv)
     MAX_EVENTS,  # message-log rows a robot keeps (messages.csv)
     FieldQuery,
@@ -99,7 +101,9 @@ class RobotStats:
     aoi_sum_s: float = 0.0
     aoi_max_s: float = 0.0
     decision_ms: list[float] = field(default_factory=list)
-    events: list[tuple[float, ...]] = field(default_factory=list)  # rows of RobotReport.events
+    events: RowLog = field(  # rows of RobotReport.events
+        default_factory=lambda: RowLog(len(EVENT_COLUMNS), MAX_EVENTS)
+    )
     crashed: bool = False
     field_errors: int = 0
     gain_sum: float = 0.0  # knowledge-gain term g of the chosen waypoints (decisions after Alg. 1)
@@ -198,6 +202,7 @@ class Robot:
         s = self.stats
         plans = [(k, *v.start.tolist(), *v.end.tolist()) for k, v in sorted(self._peers.items())]
         counters = {k: getattr(s, k) for k in RobotReport.model_fields if hasattr(s, k)}
+        counters["events"] = s.events.array()
         return RobotReport(
             run=self.cfg.run,
             sender=self.cfg.robot,
@@ -398,6 +403,7 @@ class Robot:
         """Take radio messages released by the clock, apply faults, merge what is delivered."""
         cfg = self.cfg
         s = self.stats
+        log_all, log_heard = cfg.message_log == "all", cfg.message_log == "heard"
         for env in self.p.take(RADIO):
             s.received += 1
             if env.sender == cfg.robot:
@@ -408,7 +414,7 @@ class Robot:
                 continue
             here = self.position_at(plan.t)
             v = self.faults.judge(env.sender, plan.seq, plan.t, np.asarray(plan.position), here)
-            if len(s.events) < MAX_EVENTS:
+            if log_all or (log_heard and v.cause != "range"):
                 s.events.append(
                     event_row(
                         plan.t,

@@ -19,7 +19,7 @@ import re
 import types
 import typing
 from collections.abc import Mapping
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
@@ -144,6 +144,11 @@ class Mission(_Model):
         horizon: decision horizon T of every later decision in seconds, > 0.
         decision_time_s: virtual time charged per decision in seconds, >= 0 (0: decisions are
             instantaneous).
+        message_log: which received messages the robots' message logs keep (``messages.csv``):
+            ``"all"``, ``"heard"`` (all but those dropped because the receiver was out of
+            range: with hundreds of robots on a limited radio, most rows) or ``"off"``. The
+            result's counters (``messages_received``, ``dropped_by_cause``, ...) count every
+            message either way.
     """
 
     epsilon: Positive = 0.05
@@ -151,6 +156,7 @@ class Mission(_Model):
     first_horizon: Positive = 4.0
     horizon: Positive = 10.0
     decision_time_s: NonNegative = 0.0
+    message_log: Literal["all", "heard", "off"] = "all"
 
 
 LEGACY_POLICY_KEYS = ("alpha", "n_max")

@@ -236,6 +236,7 @@ def robot_config(spec: MissionSpec, robot: int) -> RobotConfig:
         first_horizon_s=s.mission.first_horizon,
         horizon_s=s.mission.horizon,
         decision_time_s=s.mission.decision_time_s,
+        message_log=s.mission.message_log,
         seed=s.seed,
         faults=spec.faults,
         crash_at_s=spec.faults.crash_times().get(robot),

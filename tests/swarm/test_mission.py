@@ -300,3 +300,23 @@ def test_the_large_scenario_builds_with_lookahead_for_its_radio():
 
     spec = build_mission_spec("large", robots=20)
     assert spec.faults.lookahead() == {"radio": 0.1} and spec.faults.range_m == 15.0
+
+
+def test_message_log_heard_leaves_out_range_drops_and_off_leaves_out_all():
+    # Same mission, same counters; the log keeps every row, every row but the range drops, none.
+    faults = ["range=0.6", "loss=0.2"]
+
+    def run(level):
+        spec = make_spec("case2", seed=1, faults=faults, t_max=40.0,
+                         updates={"mission.message_log": level})  # fmt: skip
+        out = run_mission_sync(spec, 0)
+        rows = sorted(row for rep in out.reports.values() for row in rep.message_events())
+        return assemble_result(out).comparable(), rows
+
+    ref, rows_all = run("all")
+    heard, rows_heard = run("heard")
+    off, rows_off = run("off")
+    assert ref == heard == off
+    assert {r.cause for r in rows_all} == {"range", "loss", ""}  # "": delivered
+    assert rows_heard == [r for r in rows_all if r.cause != "range"]
+    assert rows_off == []
