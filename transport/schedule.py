@@ -117,6 +117,10 @@ class Schedule:
         self._wpub_any: set[int] = set()
         self._subs_live: dict[frozenset[str] | None, int] = {}  # live participants per subs
         self._entry: dict[int, tuple] = {}  # pid -> what :meth:`_index` filed it under
+        # For participants woken by a stream: the senders that may have frames on it they have
+        # not been given yet (a superset, pruned as it is read), per (pid, stream).
+        self._pend: dict[tuple[int, str], set[int]] = {}
+        self._pend_by: dict[str, list[tuple[int, set[int]]]] = {}
         for pid in sorted(self.roster):
             self._index(pid)
 
@@ -162,6 +166,9 @@ class Schedule:
             old = s.sent.get(stream, 0)
             if n > old:
                 s.sent[stream] = n
+                for r, pend in self._pend_by.get(stream, ()):
+                    if r != pid:
+                        pend.add(pid)
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
                 ks, counts = s.history.setdefault(stream, ([], []))
                 if ks and ks[-1] >= at:
@@ -211,8 +218,15 @@ class Schedule:
         """When the earliest frame on ``stream`` not yet given to ``pid`` becomes visible."""
         best = math.inf
         got = s.delivered.get(stream, {})
-        for q, qs in self.p.items():
-            if q == pid or qs.sent.get(stream, 0) <= got.get(q, 0):
+        pend = self._pend.get((pid, stream))
+        if pend is None:  # first asked: from now on kept up to date by reports and releases
+            pend = {q for q, qs in self.p.items() if q != pid and qs.sent.get(stream, 0)}
+            self._pend[(pid, stream)] = pend
+            self._pend_by.setdefault(stream, []).append((pid, pend))
+        for q in list(pend):
+            qs = self.p[q]
+            if qs.sent.get(stream, 0) <= got.get(q, 0):
+                pend.discard(q)
                 continue
             ks, counts = qs.history[stream]
             i = bisect.bisect_right(counts, got.get(q, 0))
