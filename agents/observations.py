@@ -16,6 +16,7 @@ pays once. Rows already written are never changed.
 from __future__ import annotations
 
 from collections.abc import Hashable
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +37,10 @@ def _checked(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return X, y
 
 
+def _read_only(*arrays: Any) -> bool:
+    return all(isinstance(a, np.ndarray) and not a.flags.writeable for a in arrays)
+
+
 class ObservationStore:
     """A process's observations ``(x, y)``, each stored once, in doubling buffers.
 
@@ -48,7 +53,9 @@ class ObservationStore:
         self._X = np.empty((cap, 2), dtype=float)
         self._y = np.empty(cap, dtype=float)
         self._n = 0
-        self._keyed: dict[Hashable, tuple[int, int]] = {}
+        # key -> (rows, the arrays first given): a message decoded once per process hands every
+        # robot the same read-only arrays, which need no comparison.
+        self._keyed: dict[Hashable, tuple[tuple[int, int], Any, Any]] = {}
 
     def __len__(self) -> int:
         return self._n
@@ -71,15 +78,17 @@ class ObservationStore:
         A message whose content differs from what was stored under its key (a forged or
         corrupted copy) is stored on its own, so a robot always gets the values it was given.
         """
-        X, y = _checked(X, y)
-        rows = self._keyed.get(key)
-        if rows is not None:
-            start, stop = rows
-            if np.array_equal(self._X[start:stop], X) and np.array_equal(self._y[start:stop], y):
-                return rows
-            return self.append(X, y)
-        rows = self.append(X, y)
-        self._keyed[key] = rows
+        hit = self._keyed.get(key)
+        if hit is not None and hit[1] is X and hit[2] is y and _read_only(X, y):
+            return hit[0]  # the very arrays stored, read-only (one decoded message): same values
+        Xc, yc = _checked(X, y)
+        if hit is not None:
+            start, stop = hit[0]
+            if np.array_equal(self._X[start:stop], Xc) and np.array_equal(self._y[start:stop], yc):
+                return hit[0]
+            return self.append(Xc, yc)
+        rows = self.append(Xc, yc)
+        self._keyed[key] = (rows, X, y)
         return rows
 
     def gather(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

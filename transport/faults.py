@@ -415,6 +415,8 @@ class FaultInjector:
 
     def sender_blocked(self, robot: int, t: float) -> bool:
         """True if ``robot`` is in a radio blackout at ``t`` (it must not send then)."""
+        if not self._blackouts:
+            return False
         return any(b.active(t) for b in self._blackouts.get(robot, ()))
 
     def judge(

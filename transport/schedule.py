@@ -117,10 +117,10 @@ class Schedule:
         self._wpub_any: set[int] = set()
         self._subs_live: dict[frozenset[str] | None, int] = {}  # live participants per subs
         self._entry: dict[int, tuple] = {}  # pid -> what :meth:`_index` filed it under
-        # For participants woken by a stream: the senders that may have frames on it they have
-        # not been given yet (a superset, pruned as it is read), per (pid, stream).
-        self._pend: dict[tuple[int, str], set[int]] = {}
-        self._pend_by: dict[str, list[tuple[int, set[int]]]] = {}
+        # For participants woken by a stream, per (pid, stream): a heap of (send time of the
+        # first frame not given to pid, sender) and the senders in it.
+        self._pend: dict[tuple[int, str], tuple[list[tuple[float, int]], set[int]]] = {}
+        self._pend_by: dict[str, list[tuple[int, tuple[list[tuple[float, int]], set[int]]]]] = {}
         for pid in sorted(self.roster):
             self._index(pid)
 
@@ -166,15 +166,15 @@ class Schedule:
             old = s.sent.get(stream, 0)
             if n > old:
                 s.sent[stream] = n
-                for r, pend in self._pend_by.get(stream, ()):
-                    if r != pid:
-                        pend.add(pid)
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
                 ks, counts = s.history.setdefault(stream, ([], []))
                 if ks and ks[-1] >= at:
                     at = ks[-1]  # a repeated report of sends already keyed: keep their key
                 ks.append(at)
                 counts.append(n)
+                for r, pend in self._pend_by.get(stream, ()):
+                    if r != pid:
+                        self._owe(r, pid, stream, pend)
         if gone:  # it left (a scheduled crash): dead, its counts frozen at this report
             s.dead, s.alive = True, False
             s.death = at if answered else (self.t, s.priority, pid)
@@ -216,23 +216,49 @@ class Schedule:
 
     def _first_undelivered(self, pid: int, s: _State, stream: str) -> float:
         """When the earliest frame on ``stream`` not yet given to ``pid`` becomes visible."""
-        best = math.inf
         got = s.delivered.get(stream, {})
         pend = self._pend.get((pid, stream))
-        if pend is None:  # first asked: from now on kept up to date by reports and releases
-            pend = {q for q, qs in self.p.items() if q != pid and qs.sent.get(stream, 0)}
+        if pend is None:  # first asked: from now on kept up to date by reports (_owe)
+            heap: list[tuple[float, int]] = []
+            pend = (heap, set())
             self._pend[(pid, stream)] = pend
             self._pend_by.setdefault(stream, []).append((pid, pend))
-        for q in list(pend):
-            qs = self.p[q]
-            if qs.sent.get(stream, 0) <= got.get(q, 0):
-                pend.discard(q)
-                continue
-            ks, counts = qs.history[stream]
-            i = bisect.bisect_right(counts, got.get(q, 0))
-            if i < len(ks):
-                best = min(best, ks[i][0] + self._lat(stream))
-        return best
+            for q in self.p:
+                if q != pid:
+                    self._owe(pid, q, stream, pend)
+        heap, members = pend
+        # The heap holds, per sender, the send time of its first frame not given to pid when
+        # it was filed; deliveries only move that later, so stale tops are refiled or dropped.
+        while heap:
+            t, q = heap[0]
+            now = self._first_frame_after(self.p[q], stream, got.get(q, 0))
+            if now is None:
+                heapq.heappop(heap)
+                members.discard(q)
+            elif now != t:
+                heapq.heapreplace(heap, (now, q))
+            else:
+                return t + self._lat(stream)
+        return math.inf
+
+    @staticmethod
+    def _first_frame_after(qs: _State, stream: str, got: int) -> float | None:
+        """The send time of ``q``'s first frame on ``stream`` after its first ``got``."""
+        if qs.sent.get(stream, 0) <= got:
+            return None
+        ks, counts = qs.history[stream]
+        return ks[bisect.bisect_right(counts, got)][0]
+
+    def _owe(self, pid: int, q: int, stream: str, pend: tuple[list, set[int]]) -> None:
+        """File ``q`` in ``pid``'s heap for ``stream`` if it has frames ``pid`` was not given."""
+        heap, members = pend
+        if q in members:
+            return  # its first undelivered frame is filed already (new sends come after it)
+        got = self.p[pid].delivered.get(stream, {}).get(q, 0)
+        t = self._first_frame_after(self.p[q], stream, got)
+        if t is not None:
+            heapq.heappush(heap, (t, q))
+            members.add(q)
 
     def _due(self, pid: int, s: _State) -> Key:
         t = s.wake
