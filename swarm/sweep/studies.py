@@ -13,8 +13,9 @@ where they extend those grids, so the full studies leave out what the comparison
 - ``alpha`` (Study 1, paper Figs. 6-7): completion time and mapping error against alpha in
   [0, 1] and auto, several swarm sizes, on case 2; case 4 with 10 robots (its 5-robot column is
   the comparison's).
-- ``scalability`` (Study 2, paper Fig. 8): case 4 at auto, at 0.1 (its best fixed alpha) and at
-  the paper's 0.4, swarm sizes 2 to 20 (5 from the comparison), auto also at 30 and 50.
+- ``scalability`` (Study 2, paper Fig. 8): case 4 at auto and at 0.1 (its best fixed alpha),
+  swarm sizes 2 to 100 (5 from the comparison), at the paper's 0.4 up to 20; the ``large``
+  scenario at 200, 500 and 1000 robots.
 - ``families`` (issue 12): generated fields (``gen:small:K``, ``gen:large:K``, K = 0-19), 5
   robots, auto against the fixed alphas; 2 and 10 robots on the first five fields of each.
 - ``noise`` (issue 12): measurement noise 0.01 and 0.05 on cases 2 and 4 and on generated fields.
@@ -103,10 +104,9 @@ def alpha_study(quick: bool = False) -> Sweep:
 
 
 SCALABILITY_LARGE_SEEDS = 3
-"""Seeds per swarm size from 30 robots up in the full Study 2 (10 below; sizes 30 and 50, auto
-only). A 50-robot mission costs minutes of wall time on one core (decisions grow with the peers'
-pseudo-inputs), so ten seeds of each large swarm would take hours; the paper shows one run per
-size."""
+"""Seeds per swarm size on the ``large`` scenario (200, 500 and 1000 robots) in the full Study 2
+(case 4 has 10 at every size up to 100). A 1000-robot mission costs tens of minutes of wall
+time on a 2-core machine; the paper shows one run per size."""
 
 
 def scalability_study(quick: bool = False) -> Sweep:
@@ -120,12 +120,17 @@ def scalability_study(quick: bool = False) -> Sweep:
     else:
         # 5 robots: the comparison's rows (the report merges them in)
         grids = [
-            SweepGrid(scenarios=["case4"], alphas=["auto", 0.1], robots=[2, 10, 20], seeds="0-9"),
-            SweepGrid(scenarios=["case4"], alphas=[0.4], robots=[2, 10, 20], seeds="0-2"),
             SweepGrid(
                 scenarios=["case4"],
+                alphas=["auto", 0.1],
+                robots=[2, 10, 20, 30, 50, 100],
+                seeds="0-9",
+            ),
+            SweepGrid(scenarios=["case4"], alphas=[0.4], robots=[2, 10, 20], seeds="0-2"),
+            SweepGrid(
+                scenarios=["large"],
                 alphas=["auto"],
-                robots=[30, 50],
+                robots=[200, 500, 1000],
                 seeds=f"0-{SCALABILITY_LARGE_SEEDS - 1}",
             ),
         ]
