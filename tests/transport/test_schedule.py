@@ -1,0 +1,171 @@
+"""The schedule's indexes against the plain definition of a safe release, on random worlds.
+
+:class:`Plain` decides as the definition in ``docs/transport.md`` reads: every candidate in key
+order, each checked against every other live participant, whose next-send bound looks at every
+sender (O(participants²) per release). :class:`~transport.schedule.Schedule` keeps indexes to do
+the same in O(changes); both must give the same releases, cuts and deaths in the same order.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import random
+
+import pytest
+
+from transport.schedule import Key, Schedule, _State
+
+
+class Plain(Schedule):
+    """The same decisions, computed from the definitions without any index."""
+
+    def _first_undelivered(self, pid: int, s: _State, stream: str) -> float:
+        best = math.inf
+        got = s.delivered.get(stream, {})
+        for q, qs in self.p.items():
+            if q == pid or qs.sent.get(stream, 0) <= got.get(q, 0):
+                continue
+            ks, counts = qs.history[stream]
+            best = min(best, ks[bisect.bisect_right(counts, got.get(q, 0))][0] + self._lat(stream))
+        return best
+
+    def _next_send(self, q: int, qs: _State, exclude: int) -> Key:
+        if qs.running is not None or qs.horizon is not None or not qs.wake_on:
+            return self._plain_next(q, qs)
+        best: Key = (qs.wake, qs.priority, q)
+        others = [(u, us) for u, us in self.p.items() if u not in (q, exclude)]
+        live = [(u, us) for u, us in others if not (us.dead or us.done)]
+        for stream in qs.wake_on:
+            lat = self._lat(stream)
+            first = self._first_undelivered(q, qs, stream)
+            if first < math.inf:
+                best = min(best, (first, qs.priority, q) if lat else (first, -math.inf, q))
+            for r, rs in live:
+                if rs.pubs is None or stream in rs.pubs:
+                    if rs.wake_on and rs.horizon is None:  # may be woken early: anyone's next
+                        k = min(self._plain_next(u, us) for u, us in live)
+                    else:
+                        k = self._plain_next(r, rs)
+                    best = min(best, (k[0] + lat, qs.priority, q) if lat else k)
+        return best
+
+    def _safe(self, pid: int, s: _State, key: Key) -> bool:
+        for q, qs in self.p.items():
+            if q == pid or qs.dead or qs.done:
+                continue
+            if s.subs is None and qs.pubs is None:
+                shared = {"*"}
+            else:
+                shared = set(qs.pubs if s.subs is None else s.subs if qs.pubs is None
+                             else s.subs & qs.pubs)  # fmt: skip
+            nxt = self._next_send(q, qs, pid)
+            for stream in shared:
+                lat = self._lat(stream)
+                if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
+                    return False
+        return True
+
+    def next(self):
+        running = [p for p, s in self.p.items() if s.running is not None]
+        if not self.ready() or (not self.parallel and running):
+            return None
+        cands = sorted(
+            self._due(p, s)
+            for p, s in self.p.items()
+            if not (s.dead or s.done or s.running is not None)
+        )
+        if not cands:
+            return None if running else "finished"
+        if cands[0][0] == math.inf:
+            return None if running else "idle"
+        for key in cands:
+            if key[0] == math.inf:
+                break
+            s = self.p[key[2]]
+            if self._safe(key[2], s, key):
+                return self._release(key[2], s, key)
+            if not self.parallel:
+                break
+        return None
+
+
+def _world(seed: int):
+    """Robots reading the radio (some woken by it, some reading and sending anything), an
+    optional simulator woken by legs, latencies below and above a step, ties, horizons."""
+    r = random.Random(seed)
+    pids = list(range(r.randint(1, 12))) + ([-1] if r.random() < 0.6 else [])
+    lookahead = r.choice([None, {"radio": 0.5}, {"radio": 1.0}, {"radio": 0.3, "leg": 0.2}])
+    kinds = {}
+    for p in pids:
+        c = r.random()
+        if p == -1:
+            kinds[p] = (["leg"], ["sim"], ("leg",), r.random() < 0.5)
+        elif c < 0.1:
+            kinds[p] = (None, None, (), False)
+        elif c < 0.2:
+            kinds[p] = (["radio"], ["radio", "leg"], ("radio",), r.random() < 0.5)
+        else:
+            kinds[p] = (["radio", "sim"], ["radio", "leg"], (), r.random() < 0.3)
+    return pids, lookahead, r.random() < 0.8, kinds
+
+
+def _drive(cls: type[Schedule], seed: int, max_reports: int = 600) -> list:
+    """Run a world to its end, answering released participants in a seeded random order
+    (some die, leave or finish); return every release (pid, t, step, cut, dead) and event."""
+    pids, lookahead, parallel, kinds = _world(seed)
+    s = cls(set(pids), lookahead=lookahead, parallel=parallel)
+    rng = random.Random(seed * 7 + 1)
+    state = {p: {"step": 0, "sent": {}, "wake": rng.choice([0.0, 0.5, 1.0])} for p in pids}
+
+    def report(p: int, done: bool = False, gone: bool = False) -> None:
+        subs, pubs, wake_on, horizon = kinds[p]
+        x = state[p]
+        s.on_report("h", p, x["step"], x["wake"], wake_on, dict(x["sent"]), done, p % 3, gone,
+                    subs, pubs, x["wake"] if horizon else None)  # fmt: skip
+
+    for p in pids:
+        s.on_alive(p, True)
+        report(p)
+    out: list = []
+    pending = []
+    for _ in range(max_reports):
+        while True:
+            rel = s.next()
+            if rel is None or isinstance(rel, str):
+                break
+            out.append((rel.pid, rel.t, rel.step, rel.cut, rel.dead))
+            pending.append(rel)
+        if isinstance(rel, str) or not pending:
+            out.append(rel or "stalled")
+            break
+        rel = pending.pop(rng.randrange(len(pending)))
+        p, x = rel.pid, state[rel.pid]
+        x["step"] = rel.step
+        for stream in kinds[p][1] or ["radio", "leg"]:
+            if rng.random() < 0.6:
+                x["sent"][stream] = x["sent"].get(stream, 0) + rng.randint(1, 2)
+        if p == -1:
+            x["wake"] = 1e9 if kinds[p][2] else rel.t + 1.0
+        else:
+            x["wake"] = rel.t + rng.choice([0.0, 0.25, 0.5, 1.0, 1.5, 2.0])
+            if kinds[p][2] and rng.random() < 0.5:
+                x["wake"] = math.inf  # woken by the radio only
+        u = rng.random()
+        if u < 0.01:
+            s.on_alive(p, False)  # its token went: dead
+            out.append(("died", p))
+            continue
+        report(p, done=rel.t > 12 or u > 0.99, gone=0.01 <= u < 0.02)
+    return out
+
+
+@pytest.mark.parametrize("block", range(10))
+def test_indexed_schedule_makes_the_plain_definitions_releases(block):
+    ends = set()
+    for seed in range(block * 60, block * 60 + 60):
+        plain, fast = _drive(Plain, seed), _drive(Schedule, seed)
+        assert fast == plain, f"world {seed}"
+        ends.add(plain[-1])
+        assert any(len(r) == 5 for r in plain)
+    assert ends & {"finished", "stalled"}
