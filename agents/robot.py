@@ -42,7 +42,7 @@ from transport.bus import Bus
 from transport.clock import MissionOver, Participant
 from transport.codec import Codec
 from transport.errors import DecodeError
-from transport.faults import FaultConfig, FaultInjector
+from transport.faults import CAUSES, FaultConfig, FaultInjector
 from transport.geometry import Segment, Track, leg_samples
 from transport.messages import (
     EVENT_COLUMNS,
@@ -56,7 +56,6 @@ from transport.messages import (
     MissionEnd,
     Plan,
     RobotReport,
-    event_row,
 )
 
 __all__ = ["RADIO", "ROBOT_PUBLISHES", "ROBOT_STREAMS", "Robot", "RobotStats"]
@@ -400,10 +399,15 @@ class Robot:
         return plan
 
     def _drain(self) -> None:
-        """Take radio messages released by the clock, apply faults, merge what is delivered."""
+        """Take radio messages released by the clock, apply faults, merge what is delivered.
+
+        The fault model judges the batch at once (:meth:`FaultInjector.judge_many`: the
+        verdicts one by one would give): a robot of a 1000-robot swarm takes ~1000 Plans a
+        round, most of them from robots out of range."""
         cfg = self.cfg
         s = self.stats
-        log_all, log_heard = cfg.message_log == "all", cfg.message_log == "heard"
+        plans: list[Plan] = []
+        sizes: list[int] = []
         for env in self.p.take(RADIO):
             s.received += 1
             if env.sender == cfg.robot:
@@ -412,25 +416,10 @@ class Robot:
             if isinstance(plan, DecodeError) or plan.sender != env.sender:
                 s.malformed += 1
                 continue
-            here = self.position_at(plan.t)
-            v = self.faults.judge(env.sender, plan.seq, plan.t, np.asarray(plan.position), here)
-            if log_all or (log_heard and v.cause != "range"):
-                s.events.append(
-                    event_row(
-                        plan.t,
-                        env.sender,
-                        cfg.robot,
-                        plan.seq,
-                        len(env.payload),
-                        v.delivered,
-                        v.cause,
-                        v.deliver_t,
-                    )
-                )
-            if not v.delivered:
-                s.dropped[v.cause] = s.dropped.get(v.cause, 0) + 1
-                continue
-            self._pending.append((v.deliver_t, env.sender, plan.seq, plan))
+            plans.append(plan)
+            sizes.append(len(env.payload))
+        if plans:
+            self._judge(plans, sizes)
         now = self.p.now()
         # Merge in the fixed order (delivery time, sender, sequence number).
         self._pending.sort(key=lambda e: (e[0], e[1], e[2]))
@@ -459,6 +448,32 @@ class Robot:
             if p in self.p.lost or now > v.t_arrival + cfg.plan_expiry_s
         ]:
             del self._peers[pid]
+
+    def _judge(self, plans: list[Plan], sizes: list[int]) -> None:
+        """Judge received Plans with the fault model, log them, queue the delivered ones."""
+        cfg, s, k = self.cfg, self.stats, len(plans)
+        senders = np.fromiter((p.sender for p in plans), dtype=np.int64, count=k)
+        seqs = np.fromiter((p.seq for p in plans), dtype=np.int64, count=k)
+        ts = np.fromiter((p.t for p in plans), dtype=np.float64, count=k)
+        where = np.array([p.position for p in plans], dtype=np.float64).reshape(k, 2)
+        here = self.track.positions_at(ts, before=cfg.start)
+        cause, deliver_t = self.faults.judge_many(senders, seqs, ts, where, here)
+        ok = cause == 0
+        if cfg.message_log != "off":
+            rows = np.column_stack([
+                ts, senders, np.full(k, cfg.robot), seqs, np.asarray(sizes, dtype=np.float64),
+                ok, cause, np.where(ok, deliver_t, -1.0),
+            ])  # fmt: skip
+            if cfg.message_log == "heard":
+                rows = rows[cause != 1 + CAUSES.index("range")]
+            s.events.extend(rows)
+        codes, first, counts = np.unique(cause[~ok], return_index=True, return_counts=True)
+        for j in np.argsort(first).tolist():  # causes in the order they first occur
+            name = CAUSES[int(codes[j]) - 1]
+            s.dropped[name] = s.dropped.get(name, 0) + int(counts[j])
+        for i in np.flatnonzero(ok).tolist():
+            plan = plans[i]
+            self._pending.append((float(deliver_t[i]), plan.sender, plan.seq, plan))
 
     def _decide(self, k: int, horizon: float) -> np.ndarray:
         X, y, own = self._data()

@@ -44,6 +44,23 @@ class RowLog:
         self._cur[self._n] = row
         self._n += 1
 
+    def extend(self, rows: np.ndarray) -> None:
+        """Append the rows of a (k, width) array, in order (as many as the cap allows)."""
+        rows = np.asarray(rows, dtype=np.float64).reshape(-1, self.width)
+        room = max(0, self.cap - len(self))
+        self.over += max(0, len(rows) - room)
+        rows = rows[:room]
+        while len(rows):
+            if self._n == len(self._cur):
+                self._full.append(self._cur)
+                self._kept += self._n
+                self._cur = np.empty((min(2 * len(self._cur), self.block), self.width))
+                self._n = 0
+            take = min(len(rows), len(self._cur) - self._n)
+            self._cur[self._n : self._n + take] = rows[:take]
+            self._n += take
+            rows = rows[take:]
+
     def array(self) -> np.ndarray:
         """Every kept row, shape ``(len(self), width)``, in the order appended."""
         return np.concatenate([*self._full, self._cur[: self._n]]).reshape(-1, self.width)

@@ -451,6 +451,91 @@ class FaultInjector:
         self.delivered += 1
         return Verdict(True, t_send + self._latency(sender, seq), None)
 
+    def judge_many(
+        self,
+        senders: np.ndarray,
+        seqs: np.ndarray,
+        t_send: np.ndarray,
+        sender_pos: np.ndarray | None = None,
+        receiver_pos: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`judge` for ``k`` messages at once, in order: the same verdicts and counts.
+
+        Blackouts, partitions and the range are decided with array operations; the burst chain,
+        loss and latency jitter draw one keyed number per message, as :meth:`judge` does (only
+        for the messages still undecided, in the order given).
+
+        Args:
+            senders, seqs, t_send: shape (k,).
+            sender_pos, receiver_pos: shape (k, 2); required when ``range_m`` is set.
+
+        Returns:
+            ``(cause, deliver_t)``: cause codes, shape (k,) int (0: delivered, else 1 + the
+            index in CAUSES), and delivery times (``t_send`` when dropped).
+        """
+        cfg = self.config
+        senders = np.asarray(senders, dtype=np.int64)
+        seqs = np.asarray(seqs, dtype=np.int64)
+        t = np.asarray(t_send, dtype=np.float64)
+        k = len(t)
+        cause = np.zeros(k, dtype=np.int64)
+        open_ = np.ones(k, dtype=bool)  # not dropped yet
+
+        def drop(mask: np.ndarray, name: str) -> None:
+            mask &= open_
+            cause[mask] = 1 + CAUSES.index(name)
+            open_[mask] = False
+
+        if self._blackouts:
+            mask = np.zeros(k, dtype=bool)
+            for robot, windows in self._blackouts.items():
+                for b in windows:
+                    on = (b.t_start <= t) & (t < b.t_end)
+                    mask |= on & (senders == robot) if robot != self.receiver else on
+            drop(mask, "blackout")
+        if cfg.partitions:
+            mask = np.zeros(k, dtype=bool)
+            for part in cfg.partitions:
+                group = np.full(k, -1, dtype=np.int64)
+                for i, members in enumerate(part.groups):
+                    group[np.isin(senders, members)] = i
+                on = (part.t_start <= t) & (t < part.t_end)
+                mask |= on & (group != part.group_of(self.receiver))
+            drop(mask, "partition")
+        if cfg.range_m is not None:
+            if sender_pos is None or receiver_pos is None:
+                raise ValueError("judge_many needs sender_pos and receiver_pos when range_m is set")
+            a = np.asarray(sender_pos, dtype=np.float64).reshape(k, 2)
+            b = np.asarray(receiver_pos, dtype=np.float64).reshape(k, 2)
+            dist = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1])
+            far = dist > cfg.range_m
+            # numpy's hypot and math.hypot may differ in the last bit: near the range, decide
+            # as judge does.
+            for i in np.flatnonzero(np.abs(dist - cfg.range_m) <= 1e-9 * cfg.range_m).tolist():
+                far[i] = math.hypot(a[i, 0] - b[i, 0], a[i, 1] - b[i, 1]) > cfg.range_m
+            drop(far, "range")
+        if cfg.burst_enabled or cfg.loss > 0.0:
+            for i in np.flatnonzero(open_).tolist():
+                snd, sq = int(senders[i]), int(seqs[i])
+                if cfg.burst_enabled:
+                    p = cfg.ge_loss_bad if self._ge_bad(snd, sq) else cfg.ge_loss_good
+                    if p > 0.0 and self._uniform("burst", snd, sq) < p:
+                        cause[i], open_[i] = 1 + CAUSES.index("burst"), False
+                        continue
+                if cfg.loss > 0.0 and self._uniform("loss", snd, sq) < cfg.loss:
+                    cause[i], open_[i] = 1 + CAUSES.index("loss"), False
+        deliver_t = t.copy()
+        if cfg.jitter_s == 0.0:
+            deliver_t[open_] = t[open_] + cfg.latency_s
+        else:
+            for i in np.flatnonzero(open_).tolist():
+                deliver_t[i] = t[i] + self._latency(int(senders[i]), int(seqs[i]))
+        codes = np.bincount(cause, minlength=len(CAUSES) + 1)
+        for j, name in enumerate(CAUSES):
+            self.counts[name] += int(codes[j + 1])
+        self.delivered += int(codes[0])
+        return cause, deliver_t
+
     def _drop_cause(
         self, sender: int, seq: int, t: float, sender_pos: Any, receiver_pos: Any
     ) -> str | None:

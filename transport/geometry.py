@@ -250,6 +250,33 @@ class Track:
             return self.legs[0].start.copy()
         return self.legs[i].position_at(t)
 
+    def positions_at(self, ts: np.ndarray, before: Any = None) -> np.ndarray:
+        """:meth:`position_at` for many times at once, shape (len(ts), 2): the same values
+        (the same arithmetic, element by element)."""
+        ts = np.asarray(ts, dtype=np.float64).reshape(-1)
+        out = np.empty((len(ts), 2))
+        idx = np.searchsorted(np.asarray(self._starts, dtype=np.float64), ts, side="right") - 1
+        early = idx < 0
+        if early.any():
+            out[early] = self.position_at(-math.inf, before)
+        used = np.unique(idx[~early])
+        if used.size:
+            legs = [self.legs[i] for i in used.tolist()]
+            pos = np.searchsorted(used, idx[~early])
+            t0 = np.array([leg.t0 for leg in legs])[pos]
+            t1 = np.array([leg.t1 for leg in legs])[pos]
+            a = np.array([leg.start for leg in legs]).reshape(-1, 2)[pos]
+            b = np.array([leg.end for leg in legs]).reshape(-1, 2)[pos]
+            t = ts[~early]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                mid = a + (b - a) * ((t - t0) / (t1 - t0))[:, None]
+            at_end = (t >= t1) | (t1 <= t0)
+            mid[at_end] = b[at_end]
+            at_start = ~at_end & (t < t0)
+            mid[at_start] = a[at_start]
+            out[~early] = mid
+        return out
+
     def truncate_last(self, t: float) -> Segment:
         """End the last leg at ``t`` (a crash, the mission's end); returns the shortened leg.
 

@@ -33,3 +33,16 @@ def test_ints_and_floats_are_stored_exactly():
     log = RowLog(3, cap=10)
     log.append((0.1, 999, -1.0))
     assert log.array().tolist() == [[0.1, 999.0, -1.0]]
+
+
+@pytest.mark.parametrize("chunks", [[0], [5], [70, 3, 200], [1000, 1000, 3000]])
+def test_extend_equals_appending_row_by_row(chunks):
+    rng = np.random.default_rng(sum(chunks))
+    a, b = RowLog(3, cap=4000, block=256), RowLog(3, cap=4000, block=256)
+    for n in chunks:
+        rows = rng.normal(size=(n, 3))
+        a.extend(rows)
+        for row in rows:
+            b.append(tuple(row))
+    assert (len(a), a.over) == (len(b), b.over)
+    np.testing.assert_array_equal(a.array(), b.array())

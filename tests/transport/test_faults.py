@@ -313,3 +313,48 @@ def test_verdicts_do_not_depend_on_call_order_or_other_links():
     assert [other.judge(1, k, 1.0).delivered for k in range(200)] != [
         ref[1, k].delivered for k in range(200)
     ]
+
+
+# --- many messages at once ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        [],
+        ["range=5"],
+        ["range=5", "latency=0.2"],
+        ["loss=0.3", "latency=0.1", "jitter=0.05"],
+        ["burst=0.1,0.3,0.01,0.9", "range=6"],
+        ["partition=0-2|3-5@2:6", "blackout=1@1:4", "blackout=0@5:7", "range=4", "loss=0.2"],
+        ["jitter=0.1", "jitter_dist=exponential", "latency=0.3", "blackout=3@0:2"],
+    ],
+)
+@pytest.mark.parametrize("receiver", [0, 4])
+def test_judge_many_gives_judges_verdicts_and_counts(args, receiver):
+    cfg = FaultConfig.from_args(args)
+    rng = np.random.default_rng(len(args) * 10 + receiver)
+    k = 400
+    senders = rng.integers(0, 7, k)
+    seqs = rng.integers(0, 40, k)
+    t = rng.choice([0.0, 1.0, 1.999, 2.0, 3.5, 4.0, 5.0, 6.5, 8.0], k)
+    a = rng.uniform(-4.0, 4.0, (k, 2))
+    b = rng.uniform(-4.0, 4.0, (k, 2))
+    b[:20] = a[:20] + np.array([3.0, 4.0])  # exactly at the range 5
+    one, many = FaultInjector(cfg, SEED, receiver), FaultInjector(cfg, SEED, receiver)
+    ref = [
+        one.judge(int(s), int(q), float(x), p, r)
+        for s, q, x, p, r in zip(senders, seqs, t, a, b, strict=True)
+    ]
+    cause, deliver_t = many.judge_many(senders, seqs, t, a, b)
+    assert cause.tolist() == [0 if v.cause is None else 1 + CAUSES.index(v.cause) for v in ref]
+    assert deliver_t.tolist() == [v.deliver_t for v in ref]
+    assert (many.counts, many.delivered) == (one.counts, one.delivered)
+    if args:
+        assert 0 < many.delivered < k or "range=5" in args
+
+
+def test_judge_many_needs_positions_for_a_range():
+    inj = FaultInjector(FaultConfig(range_m=5.0), SEED, receiver=0)
+    with pytest.raises(ValueError, match="needs sender_pos and receiver_pos"):
+        inj.judge_many(np.array([1]), np.array([0]), np.array([0.0]))

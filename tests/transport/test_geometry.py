@@ -116,3 +116,17 @@ def test_length_until_equals_the_length_of_the_legs_driven(raw, t):
     started = [s for s in tr if s.t0 < t]
     if started and all(s.t0 != t for s in tr):  # not at the instant a (zero-length) leg starts
         assert np.allclose(tr.position_at(t), tr.until(t)[-1].end)
+
+
+def test_positions_at_equals_position_at_one_by_one():
+    from transport.geometry import Segment, Track
+
+    tr = Track()
+    tr.append(Segment(1.0, 3.0, np.array([0.0, 0.0]), np.array([2.0, 1.0])))
+    tr.append(Segment(4.0, 4.0, np.array([2.0, 1.0]), np.array([2.0, 1.0])))  # zero duration
+    tr.append(Segment(4.0, 9.5, np.array([2.0, 1.0]), np.array([-1.0, 3.3])))
+    ts = np.array([-1.0, 0.0, 1.0, 1.7, 3.0, 3.5, 4.0, 4.2, 7.77, 9.5, 12.0, 2.9999])
+    for before in (None, (5.0, 5.0)):
+        ref = np.array([tr.position_at(float(t), before) for t in ts])
+        np.testing.assert_array_equal(tr.positions_at(ts, before), ref)
+    assert tr.positions_at(np.empty(0)).shape == (0, 2)
