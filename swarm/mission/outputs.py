@@ -23,6 +23,7 @@ from swarm.errors import OutputError
 from swarm.mission.result import MissionResult
 from swarm.mission.runner import KNOWLEDGE_ROBOTS, MissionOutcome
 from swarm.mission.spec import MissionSpec
+from transport.faults import CAUSES
 from transport.messages import DECISION_COLUMNS, EVENT_COLUMNS
 
 __all__ = [
@@ -33,6 +34,7 @@ __all__ = [
     "knowledge_frames",
     "mission_title",
     "snapshot_summary",
+    "write_messages_csv",
     "write_outputs",
 ]
 
@@ -164,13 +166,7 @@ def write_outputs(
     written.append(path)
 
     path = out_dir / "messages.csv"
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(MESSAGE_COLUMNS)
-        rows = [row for rep in out.reports.values() for row in rep.message_events()]
-        rows.sort(key=lambda r: (r.t_send_s, r.sender, r.seq, r.receiver))
-        for row in rows:
-            w.writerow(["" if v is None else v for v in row])
+    write_messages_csv(path, [rep.events for rep in out.reports.values()])
     written.append(path)
 
     path = out_dir / "decisions.csv"
@@ -196,6 +192,29 @@ def write_outputs(
     if plot:
         written.extend(_figures(out, out_dir))
     return written
+
+
+def write_messages_csv(path: Path, logs: list[np.ndarray]) -> None:
+    """messages.csv: the robots' message logs (``EVENT_COLUMNS`` arrays, in robot order) as rows
+    of ``MessageEvent``, sorted by (t_send_s, sender, seq, receiver), ties in log order.
+
+    The text the csv module writes for those rows (floats by repr, booleans as True/False, an
+    undelivered message's t_deliver_s empty, CRLF line ends), written without building a row
+    object per message: a 1000-robot mission logs millions of them.
+    """
+    events = np.concatenate([np.asarray(e).reshape(-1, len(EVENT_COLUMNS)) for e in logs] or
+                            [np.empty((0, len(EVENT_COLUMNS)))])  # fmt: skip
+    order = np.lexsort((events[:, 2], events[:, 3], events[:, 1], events[:, 0]))  # stable
+    causes = ("", *CAUSES)
+    with path.open("w", newline="") as fh:
+        fh.write(",".join(MESSAGE_COLUMNS) + "\r\n")
+        rows = events[order].tolist()
+        for start in range(0, len(rows), 65536):
+            fh.write("".join(
+                f"{t!r},{int(snd)},{int(rcv)},{int(seq)},{int(size)},{bool(ok)},"
+                f"{causes[int(cause)]},{repr(t_del) if ok else ''}\r\n"
+                for t, snd, rcv, seq, size, ok, cause, t_del in rows[start : start + 65536]
+            ))  # fmt: skip
 
 
 def knowledge_frames(

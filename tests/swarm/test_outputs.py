@@ -191,3 +191,39 @@ def test_arena_too_large_for_the_compact_codec_is_refused(tmp_path: Path):
         text.replace("bounds = [[0.0, 2.4], [0.0, 2.4]]", "bounds = [[0.0, 800.0], [0.0, 800.0]]")
     )
     assert run_cli("run", str(wide), "--dry-run").returncode == 0
+
+
+def test_messages_csv_is_what_the_csv_module_writes_for_the_sorted_rows(tmp_path: Path):
+    import csv
+
+    import numpy as np
+
+    from swarm.mission.outputs import MESSAGE_COLUMNS, write_messages_csv
+    from transport.messages import CAUSES, RobotReport, event_row
+
+    rng = np.random.default_rng(7)
+    logs = []
+    for receiver in range(4):
+        rows = []
+        for _ in range(300):  # ties on (t, sender, seq) across receivers, and repeated rows
+            t = float(rng.choice([0.0, 0.1, 1 / 3, 2.5, 1e-7, 123.456]))
+            cause = None if rng.random() < 0.5 else str(rng.choice(CAUSES))
+            t_del = t + float(rng.choice([0.0, 0.1, 0.30000000000000004]))
+            row = (t, int(rng.integers(0, 5)), receiver, int(rng.integers(0, 3)),
+                   int(rng.integers(20, 300)), cause is None, cause, t_del)  # fmt: skip
+            rows.append(event_row(*row))
+        logs.append(np.array(rows))
+    path = tmp_path / "messages.csv"
+    write_messages_csv(path, logs)
+    ref = tmp_path / "ref.csv"
+    reports = [RobotReport.model_construct(events=e) for e in logs]
+    with ref.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(MESSAGE_COLUMNS)
+        rows = [r for rep in reports for r in RobotReport.message_events(rep)]
+        rows.sort(key=lambda r: (r.t_send_s, r.sender, r.seq, r.receiver))
+        for r in rows:
+            w.writerow(["" if v is None else v for v in r])
+    assert path.read_bytes() == ref.read_bytes()
+    write_messages_csv(path, [])
+    assert path.read_bytes() == (",".join(MESSAGE_COLUMNS) + "\r\n").encode()
