@@ -624,13 +624,16 @@ DISCUSSION = """## Discussion: where our numbers differ from the paper's, and wh
   leaves the swarm on a local peak at every size from 10 robots up, so completion time stays at
   the limit instead of falling by 41 %; the knowledge gain per robot does fall steeply with swarm
   size, as in the paper (each robot's path overlaps more with its peers' pseudo-inputs). At the
-  scenario's default alpha the swarm finds the source from 5 robots up, and the changes from 2
-  to 100 robots have the paper's signs and sizes (trend table): completion time and decisions
-  per robot fall steeply from 2 to 5 robots and slowly after, the paper's "saturation owing to
-  the bounds on the arena", and the mapping error is not monotonic in swarm size, as the paper
-  also notes. A large relative change at a fixed alpha can come from a censored median (a 2-robot
-  median at the time limit makes the fall to 5 robots look steep). Sizes from 30 up use 3 seeds
-  (wall time), so their quartiles are rough.
+  adaptive alpha (the default) and at 0.1 the swarm finds the source from 5 robots up (auto also
+  with 2), and the changes from 2 to 100 robots have the paper's signs and sizes (trend table):
+  completion time and decisions per robot fall steeply from 2 to 5 robots and slowly after, the
+  paper's "saturation owing to the bounds on the arena", and the mapping error is not monotonic
+  in swarm size, as the paper also notes. A large relative change at a fixed alpha can come from
+  a censored median (a 2-robot median at the time limit makes the fall to 5 robots look steep).
+  Case 4 has 10 seeds at every size (alpha 0.4: 3, and 10 at 5 robots). The `large` scenario
+  (200 to 1000 robots, 3 seeds) finds the source at its straight-line bound at every size: the
+  robots of the nearest depot drive straight to it, so those rows measure what scale costs
+  (wall time), not search quality.
 - **Exhaustive search depends on its layout.** Ours sweeps boustrophedon lanes spaced 2ε = 0.1 m
   in equal strips, one per robot (four quarters for four robots; five robots get five strips), so
   its completion time depends on where the source falls along the lanes of its strip, and it is
@@ -661,6 +664,9 @@ def _wall_rows(dirs: Sequence[Path], metas: list[dict[str, Any]], rows: list[lis
     for d, meta, rs in zip(dirs, metas, rows, strict=True):
         sessions = meta.get("sessions", [])
         wall = sum(s.get("wall_s") or 0.0 for s in sessions)
+        # A session killed (not interrupted) never recorded its wall time: say so, never 0.
+        unrecorded = any(s.get("wall_s") is None for s in sessions)
+        wall_cell = ("—" if wall == 0 else f"≥ {wall:,.0f}") if unrecorded else f"{wall:,.0f}"
         jobs = sorted({s.get("jobs") for s in sessions if s.get("jobs") is not None})
         ok = [r for r in rs if r.get("status") == "ok"]
         mission_wall = sum(r["wall_time_s"] or 0.0 for r in ok)
@@ -679,7 +685,7 @@ def _wall_rows(dirs: Sequence[Path], metas: list[dict[str, Any]], rows: list[lis
                 cmd,
                 f"{len(ok)} ok, {len(rs) - len(ok)} failed",
                 ", ".join(map(str, jobs)) or "—",
-                f"{wall:,.0f}",
+                wall_cell,
                 f"{mission_wall:,.0f}",
                 _code(sessions),
             ]

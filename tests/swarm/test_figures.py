@@ -256,3 +256,14 @@ def test_generated_field_figures_mark_zero_success(tmp_path: Path, monkeypatch) 
     ax_s = saved[0].axes[0]
     zero = [ln for ln in ax_s.get_lines() if ln.get_gid() == "zero-success"]
     assert len(zero) == 1 and zero[0].get_ydata()[0] == 0.0  # α = 0.02 found nothing
+
+
+def test_a_sweep_session_without_a_wall_time_is_not_reported_as_zero(tmp_path: Path) -> None:
+    from swarm.analysis.report import _wall_rows
+
+    ok = {"status": "ok", "wall_time_s": 5.0}
+    killed = {"sessions": [{"wall_s": None, "jobs": 2}]}
+    partly = {"sessions": [{"wall_s": 40.0, "jobs": 2}, {"wall_s": None, "jobs": 2}]}
+    whole = {"sessions": [{"wall_s": 40.0, "jobs": 2}]}
+    cells = [r[4] for r in _wall_rows([tmp_path] * 3, [killed, partly, whole], [[ok]] * 3)]
+    assert cells == ["—", "≥ 40", "40"]
