@@ -378,23 +378,31 @@ class Schedule:
             if q == pid:
                 continue
             qs = self.p[q]
-            # Unknown reads or sends depend on everything (as a stream of latency 0 would).
-            if s.subs is None and qs.pubs is None:
-                shared: set[str] | frozenset[str] = {"*"}
-            elif s.subs is None:
-                shared = qs.pubs  # type: ignore[assignment]
-            elif qs.pubs is None:
-                shared = s.subs
-            else:
-                shared = s.subs & qs.pubs
+            shared = self._shared(s, qs)
             if not shared:
                 continue
             nxt = self._next_send(q, qs, pid)
-            for stream in shared:
-                lat = self._lat(stream)
-                if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
-                    return False
+            if any(self._owes(stream, nxt, key) for stream in shared):
+                return False
         return True
+
+    @staticmethod
+    def _shared(s: _State, qs: _State) -> set[str] | frozenset[str]:
+        """The streams on which ``qs`` may send ``s`` frames; unknown reads or sends depend on
+        everything (``"*"``, as a stream of latency 0 would)."""
+        if s.subs is None and qs.pubs is None:
+            return {"*"}
+        if s.subs is None:
+            return qs.pubs  # type: ignore[return-value]
+        if qs.pubs is None:
+            return s.subs
+        return s.subs & qs.pubs
+
+    def _owes(self, stream: str, nxt: Key, key: Key) -> bool:
+        """Whether a sender whose next send is at ``nxt`` may still owe, on ``stream``, a
+        frame to a participant released at ``key``."""
+        lat = self._lat(stream)
+        return (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0])
 
     def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
         cut: dict[str, dict[int, int]] = {}
@@ -487,11 +495,10 @@ class Schedule:
             checks = [(stream, self._fix.get(stream, [])) for stream in s.subs]
             checks += [(stream, self._fix_any) for stream in s.subs]
         for stream, lst in checks:
-            lat = self._lat(stream)
             for nxt, q in lst:
                 if q == pid:
                     continue
-                if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
+                if self._owes(stream, nxt, key):
                     return True
                 break  # the smallest other than pid decides
         return False

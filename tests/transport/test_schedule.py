@@ -54,16 +54,9 @@ class Plain(Schedule):
         for q, qs in self.p.items():
             if q == pid or qs.dead or qs.done:
                 continue
-            if s.subs is None and qs.pubs is None:
-                shared = {"*"}
-            else:
-                shared = set(qs.pubs if s.subs is None else s.subs if qs.pubs is None
-                             else s.subs & qs.pubs)  # fmt: skip
             nxt = self._next_send(q, qs, pid)
-            for stream in shared:
-                lat = self._lat(stream)
-                if (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0]):
-                    return False
+            if any(self._owes(stream, nxt, key) for stream in self._shared(s, qs)):
+                return False
         return True
 
     def next(self):
