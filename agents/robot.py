@@ -68,6 +68,11 @@ FIELD_TRIES = 240
 FIELD_RETRY_S = 0.5
 """On the virtual clock a field query the simulator did not answer is sent again, every half
 second for up to two minutes (a hub restart is an outage, not a lost reading)."""
+FIELD_WALL_FLOOR_S = 1.0
+"""On the wall clock a field query waits ``field_timeout_s`` of mission time, but at least this
+long in real time (a round trip through a busy hub): a query caught in a hub restart can go
+unanswered until Zenoh's own timeout, and at 20x speed ten real seconds are 200 s of mission
+during which the robot would stand still."""
 RADIO, LEG, END = keys.RADIO_STREAM, keys.LEG_STREAM, keys.END_STREAM
 ROBOT_STREAMS = (RADIO, END)
 """The counted streams a robot's clock participant subscribes to."""
@@ -368,7 +373,7 @@ class Robot:
         replies = await self.bus.query(
             keys.field(cfg.run),
             payload,
-            timeout_s=cfg.field_timeout_s,
+            timeout_s=self._field_timeout_s(),
             attempts=tries,
             retry_s=FIELD_RETRY_S,
         )
@@ -384,6 +389,16 @@ class Robot:
         self.stats.field_errors += 1
         log.warning("robot %d: no field reading for %d points", cfg.robot, len(pts))
         return np.empty((0, 2)), np.empty(0)
+
+    def _field_timeout_s(self) -> float:
+        """Real seconds to wait for one field reading: ``field_timeout_s`` per try on the virtual
+        clock; on the wall clock ``field_timeout_s`` of mission time, within
+        [:data:`FIELD_WALL_FLOOR_S`, ``field_timeout_s``] real seconds."""
+        limit = self.cfg.field_timeout_s
+        wall = self.p.host.wall
+        if self.p.host.mode == "virtual" or wall is None:
+            return limit
+        return min(limit, max(FIELD_WALL_FLOOR_S, limit / wall.speed))
 
     def _decoded(self, env) -> Plan | DecodeError:
         """The Plan in a radio frame, decoded once per process: every robot of the process

@@ -43,6 +43,11 @@ __all__ = [
 
 Mode = Literal["embedded", "hub", "client", "peer"]
 _ZENOH_MODE = {"embedded": "peer", "hub": "router", "client": "client", "peer": "peer"}
+RECONNECT = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+"""How often a session asks again for an endpoint it lost (Zenoh's ``connect/retry``): from
+250 ms up to once a second. Zenoh's own default (1 s doubling to 4 s) kept a hub restart of 1 s
+an outage of 3 s for every client, 60 s of mission time at 20x; a TCP connect attempt a
+second is nothing. Not set when the user gives a Zenoh file (theirs decides)."""
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 """Zenoh link protocols an endpoint may name (``tcp/127.0.0.1:7447``)."""
 SECURE_PROTOCOLS = ("tls", "quic")
@@ -398,6 +403,8 @@ class BusConfig:
             # The admin space is how we read back the locators a port-0 listener got.
             ("adminspace/enabled", True),
         ]
+        if not self.zenoh_config:
+            settings.append(("connect/retry", dict(RECONNECT)))
         if self.lease_ms is not None:
             settings.append(("transport/link/tx/lease", int(self.lease_ms)))
         if self.tls is not None:

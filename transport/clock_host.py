@@ -8,6 +8,7 @@ protocol.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 import uuid
@@ -19,7 +20,7 @@ import msgpack
 from transport import keys
 from transport.bus import Bus
 from transport.clock import Participant, WallClock
-from transport.errors import GateTimeout, MissionOver
+from transport.errors import BusError, GateTimeout, MissionOver
 from transport.framing import Envelope
 from transport.presence import DEFAULT_GRACE_S, Presence, participant_of
 from transport.store import StreamStore
@@ -31,6 +32,8 @@ log = logging.getLogger(__name__)
 REFETCH_AFTER_S = 0.3
 """A frame a release promised that is still missing this long after it was due is refetched."""
 REFETCH_EVERY_S = 1.0
+END_REPEAT_S = 0.5
+"""How often a wall-clock end announcement is repeated until the announcing host closes."""
 SAMPLE_QUEUE = 65_536
 """Samples of one counted stream waiting for the event loop, at most."""
 
@@ -119,6 +122,7 @@ class ClockHost:
         self._to_forget: set[tuple[str, int]] = set()
         self._gates_since_forget = 0
         self._refetch: asyncio.Task | None = None
+        self._announce: asyncio.Task | None = None
         self._closed = False
         self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
         bus.local.setdefault(("vclock-hosts", self.run), {})[self.id] = self
@@ -415,10 +419,24 @@ class ClockHost:
             p._arrived.set()
 
     def end_mission(self, reason: str = "stopped") -> None:
-        """Announce the end to every host of the run (wall mode has no coordinator to do it)."""
+        """Announce the end to every host of the run (wall mode has no coordinator to do it).
+
+        The announcement is a plain put, lost if the hub is down at that moment (a restart), so
+        it is repeated every ``END_REPEAT_S`` until this host closes: a host cut off by the
+        outage hears it once the hub is back (hosts take the first and ignore the rest)."""
         t = self.wall.now() if self.wall is not None else None
-        self.bus.put(keys.clock(self.run, "end"), msgpack.packb({"t": t, "reason": reason}))
+        data = msgpack.packb({"t": t, "reason": reason})
+        self.bus.put(keys.clock(self.run, "end"), data)
+        if self._announce is None and not self._closed:
+            self._announce = asyncio.ensure_future(self._announce_end(data))
         self._end(t, reason)
+
+    async def _announce_end(self, data: bytes) -> None:
+        while not self._closed:
+            await asyncio.sleep(END_REPEAT_S)
+            if not self._closed:
+                with contextlib.suppress(BusError):
+                    self.bus.put(keys.clock(self.run, "end"), data)
 
     async def wait_end(self) -> str:
         """Wait for the end of the mission; returns its reason."""
@@ -432,6 +450,10 @@ class ClockHost:
         if self._closed:
             return
         self._closed = True
+        if self._announce is not None:
+            self._announce.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._announce
         self.bus.local.get(("vclock-hosts", self.run), {}).pop(self.id, None)
         self._end(None, "host closed")
         self._presence.close()

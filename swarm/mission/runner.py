@@ -28,7 +28,7 @@ from transport.barrier import StartBarrier
 from transport.bus import Bus, BusConfig
 from transport.clock_host import ClockHost
 from transport.messages import KnowledgeReply, MissionEnd
-from transport.presence import Presence, participant_of
+from transport.presence import DEFAULT_GRACE_S, Presence, participant_of
 from transport.vclock import VirtualCoordinator
 
 T = TypeVar("T")
@@ -57,9 +57,12 @@ StartFn = Callable[[str, list[str]], None]
 
 SIM_END_WAIT_S = 30.0
 """How long the simulator may take to finish once the coordinator has ended the mission."""
-COLLECT_TRIES = 4
 COLLECT_RETRY_S = 1.0
-"""A robot that does not answer at the end is asked again, this often and this far apart."""
+COLLECT_PATIENCE_S = DEFAULT_GRACE_S
+"""A robot that does not answer at the end is asked again ``COLLECT_RETRY_S`` apart until the
+collection has run this long (the grace an outage gets: a hub restart at the end lasted longer
+than four tries a second apart, and the first robots asked were reported lost); after that,
+each robot still to be asked gets one try."""
 
 
 @dataclass
@@ -373,19 +376,19 @@ async def _collect(
 
     A robot answers on its process's event loop (a 100x100 GP prediction, ~0.2 s), so asking
     100 robots of one process at once made the last ones miss the query timeout. A robot that
-    does not answer is asked again (an outage may be under way), ``COLLECT_TRIES`` times.
+    does not answer is asked again (an outage may be under way) within
+    ``COLLECT_PATIENCE_S`` of the collection's start.
     """
     reports: dict[int, Any] = {}
     knowledge: dict[int, KnowledgeReply] = {}
+    patience = time.monotonic() + COLLECT_PATIENCE_S
 
     async def ask(query: Callable[[int], Any], i: int) -> Any:
-        for attempt in range(COLLECT_TRIES):
+        while True:
             out = await query(i)
-            if out is not None:
+            if out is not None or time.monotonic() >= patience:
                 return out
-            if attempt + 1 < COLLECT_TRIES:
-                await asyncio.sleep(COLLECT_RETRY_S)
-        return None
+            await asyncio.sleep(COLLECT_RETRY_S)
 
     async def collect(ids: list[int]) -> None:
         for i in ids:

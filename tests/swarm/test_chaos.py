@@ -219,4 +219,8 @@ def test_hub_restart_on_the_wall_clock_is_an_outage_not_a_loss(
     assert sim.returncode == 0, sim.tail()
     assert result["status"] == "complete" and result["lost_robots"] == []
     assert result["outages"] and 30.0 < result["outages"][0]["t_s"] < result["t_end_s"]
-    assert min(result["decisions"]) > 5 and result["messages_delivered"] > 50
+    assert min(result["decisions"]) > 5 and result["messages_delivered"] > 50, (
+        result["decisions"],
+        result["outages"],
+        sim.tail(),
+    )

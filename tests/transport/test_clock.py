@@ -264,6 +264,24 @@ async def test_wall_mode_same_api(bus, run_id):
     await host.close()
 
 
+async def test_a_wall_clock_end_reaches_a_host_that_missed_the_announcement(hub, run_id):
+    """The end is a plain put, lost by a host cut off at that moment (a hub restart); the
+    announcing host repeats it until it closes, so the host hears it once it is back."""
+    ender = ClockHost(hub, run_id, mode="wall", speed=1.0)
+    ender.end_mission("ended")
+    await asyncio.sleep(0.1)  # the first announcement has come and gone
+    async with await Bus.open(BusConfig.client(hub.locators)) as other:
+        late = ClockHost(other, run_id, mode="wall", speed=1.0)
+        p = late.participant(1)
+        await p.start()
+        with pytest.raises(MissionOver, match="ended"):
+            await asyncio.wait_for(p.sleep_until(p.now() + 60.0), 10)
+        assert late.end_reason == "ended"
+        await late.close()
+    await ender.close()
+    assert ender._announce is not None and ender._announce.done()
+
+
 async def test_malformed_and_duplicate_frames_are_counted(hub, run_id):
     host = ClockHost(hub, run_id, mode="wall", speed=1.0)
     p = host.participant(1, streams=("radio",))
