@@ -12,6 +12,7 @@ import pytest
 from tests.transport import _procs
 from tests.transport._procs import SPAWN, get_msg
 from transport.bus import Bus, BusClosed, BusConfig, WouldBlock
+from transport.bus_config import RECONNECT
 
 
 async def _until(cond, timeout_s=5.0):
@@ -33,6 +34,18 @@ def test_config_validation():
     with pytest.raises(ValueError, match="an 'embedded' bus has no endpoints"):
         BusConfig(mode="embedded", listen=["tcp/127.0.0.1:0"])
     assert BusConfig.peer(connect=["tcp/127.0.0.1:7447"]).gossip is True
+
+
+def test_sessions_reconnect_quickly_unless_the_users_zenoh_file_decides(tmp_path):
+    """Zenoh's default retry (1 s doubling to 4 s) turned a 1 s hub restart into a 3 s outage."""
+    import json
+
+    ours = BusConfig.client(["tcp/127.0.0.1:7447"]).to_zenoh()
+    assert json.loads(ours.get_json("connect/retry")) == RECONNECT
+    theirs = tmp_path / "zenoh.json5"
+    theirs.write_text("{ connect: { retry: { period_init_ms: 5000 } } }")
+    kept = BusConfig.client(["tcp/127.0.0.1:7447"], zenoh_config=theirs).to_zenoh()
+    assert json.loads(kept.get_json("connect/retry"))["period_init_ms"] == 5000
 
 
 async def test_hub_reports_its_real_port(hub):
