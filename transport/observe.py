@@ -3,8 +3,16 @@
 A viewer, a logger or a test opens its own bus (a client of the mission's hub, or the mission's
 own bus in one process) and iterates a :class:`MissionObserver`: every counted message of the
 run (``Plan`` broadcasts, ``Leg`` telemetry, the ``MissionEnd``) as a
-:class:`~transport.framing.Counted`, in arrival order. It never publishes, so attaching one
-cannot change a mission; what it cannot decode it counts and drops.
+:class:`~transport.framing.Counted`, in arrival order, each once. It never publishes, so
+attaching one cannot change a mission; what it cannot decode it counts and drops.
+
+Zenoh orders messages per key, not across keys, so the ``MissionEnd`` can arrive before the
+last Plans and Legs sent ahead of it (seen in CI: a Plan sent 0.24 s of mission time before the
+end came after it), and a hub restart loses what was in flight. So the end is held back until
+the observer has *settled*: it asks every sender it knows (and ``senders``) for the frames it
+has not seen from their replay stores (``replay/<stream>/<sender>``, the read-only queryable
+the clock's refetch uses; a viewer role under access control may not query, and then it only
+waits ``SETTLE_WAIT_S`` for stragglers), hands those out, and then the end.
 
 ::
 
@@ -16,16 +24,28 @@ cannot change a mission; what it cannot decode it counts and drops.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from collections import deque
 from collections.abc import Iterable
 
+import msgpack
+
 from transport import keys
 from transport.bus import Bus
-from transport.errors import DecodeError
+from transport.errors import BusError, DecodeError
 from transport.framing import Counted, read_counted
 from transport.messages import MissionEnd
+from transport.store import MAX_REPLAY_FRAMES, frame_limit
 
-__all__ = ["MissionObserver"]
+__all__ = ["SETTLE_WAIT_S", "MissionObserver"]
+
+SETTLE_WAIT_S = 0.3
+"""After the end arrives, how long the observer waits for frames still in flight (besides
+asking the senders for what it has not seen)."""
+SETTLE_QUERY_S = 1.0
+"""Timeout of one replay query while settling."""
+SETTLE_PARALLEL = 32
+"""Replay queries in flight at once while settling."""
 
 
 class MissionObserver:
@@ -37,12 +57,17 @@ class MissionObserver:
         streams: the counted streams to follow (default: all of ``keys.COUNTED_STREAMS``).
         maxlen: messages buffered while the consumer is slow; the oldest beyond it are dropped
             and counted in :attr:`dropped`.
-        stop_at_end: finish iterating once the mission's end has been seen.
+        stop_at_end: finish iterating once the mission's end has been seen (and, before it
+            is handed out, fetch what was missed: see the module docstring).
+        senders: participant ids to ask for missed frames besides those heard from (the
+            robots: a robot none of whose frames arrived is otherwise unknown).
 
     Attributes:
         malformed: samples refused by :func:`~transport.framing.read_counted`.
         dropped: samples discarded because the buffer was full.
-        end: the ``MissionEnd``, once seen.
+        duplicates: frames seen before (a replayed frame that also arrived live).
+        replayed: frames fetched from the senders' replay stores while settling.
+        end: the ``MissionEnd``, once handed out.
     """
 
     def __init__(
@@ -53,6 +78,7 @@ class MissionObserver:
         *,
         maxlen: int = 100_000,
         stop_at_end: bool = True,
+        senders: Iterable[int] = (),
     ) -> None:
         self.run = keys.validate_run_id(run)
         self.streams = tuple(streams)
@@ -63,8 +89,15 @@ class MissionObserver:
             )
         self.malformed = 0
         self.dropped = 0
+        self.duplicates = 0
+        self.replayed = 0
         self.end: MissionEnd | None = None
+        self._bus = bus
         self._stop_at_end = stop_at_end
+        self._senders = {int(q) for q in senders}
+        self._seen: dict[tuple[str, int], set[int]] = {}
+        self._held_end: Counted | None = None
+        self._settling: asyncio.Task | None = None
         self._items: deque[Counted] = deque()
         self._maxlen = int(maxlen)
         self._wake = asyncio.Event()
@@ -79,11 +112,70 @@ class MissionObserver:
         if isinstance(item, DecodeError) or item.run != self.run:
             self.malformed += 1
             return
+        seen = self._seen.setdefault((item.stream, item.sender), set())
+        if item.seq in seen:
+            self.duplicates += 1
+            return
+        seen.add(item.seq)
+        if isinstance(item.message, MissionEnd) and self._stop_at_end:
+            if self._held_end is None:
+                self._held_end = item
+                self._settling = asyncio.ensure_future(self._settle())
+            return
         if len(self._items) >= self._maxlen:
             self._items.popleft()
             self.dropped += 1
         self._items.append(item)
         self._wake.set()
+
+    async def _settle(self) -> None:
+        """Fetch what the senders sent and this observer missed, then release the end."""
+        try:
+            wanted = set(self._seen) | {
+                (s, q) for s in self.streams if s != keys.END_STREAM for q in self._senders
+            }
+            limit = asyncio.Semaphore(SETTLE_PARALLEL)
+
+            async def one(stream: str, sender: int) -> None:
+                async with limit:
+                    await self._fetch_missed(stream, sender)
+
+            await asyncio.gather(
+                asyncio.sleep(SETTLE_WAIT_S), *(one(s, q) for s, q in sorted(wanted))
+            )
+        finally:
+            if self._held_end is not None:
+                self._items.append(self._held_end)
+            self._wake.set()
+
+    async def _fetch_missed(self, stream: str, sender: int) -> None:
+        seen = self._seen.get((stream, sender), set())
+        top = max(seen) + 1 if seen else 0
+        lo = next((q for q in range(top) if q not in seen), top)  # the first gap, else the top
+        key, cap = keys.stream(self.run, stream, sender), frame_limit(stream)
+        while not self._closed:
+            try:
+                replies = await self._bus.query(
+                    keys.replay(self.run, stream, sender),
+                    msgpack.packb([lo, lo + MAX_REPLAY_FRAMES]),
+                    timeout_s=SETTLE_QUERY_S,
+                )
+            except BusError:
+                return
+            n = 0
+            for r in replies:
+                if not r.ok or len(r.payload) > MAX_REPLAY_FRAMES * cap + 64:
+                    continue
+                with contextlib.suppress(Exception):
+                    frames = msgpack.unpackb(r.payload, max_array_len=MAX_REPLAY_FRAMES)
+                    n = max(n, len(frames))
+                    for data in frames:
+                        before = len(self._items)
+                        self._on_sample(key, data if isinstance(data, bytes) else b"")
+                        self.replayed += len(self._items) - before
+            if n < MAX_REPLAY_FRAMES:
+                return
+            lo += MAX_REPLAY_FRAMES
 
     def receive_nowait(self) -> Counted | None:
         """The oldest buffered message, or None."""
@@ -102,7 +194,7 @@ class MissionObserver:
         """
         while True:
             if self._stop_at_end and self.end is not None and not self._items:
-                raise StopAsyncIteration
+                raise StopAsyncIteration  # the end is handed out last, once settled
             item = self.receive_nowait()
             if item is not None:
                 return item
@@ -122,4 +214,6 @@ class MissionObserver:
         self._closed = True
         for sub in self._subs:
             sub.close()
+        if self._settling is not None:
+            self._settling.cancel()
         self._wake.set()

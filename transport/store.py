@@ -25,7 +25,14 @@ from transport.bus import Bus
 from transport.codec import MAX_BYTES, MAX_MESSAGE_BYTES
 from transport.framing import HEADER_BYTES, STREAM_MESSAGES, Envelope, frame, unframe
 
-__all__ = ["KEEP_SENT", "MAX_HELD_BYTES", "MAX_REPLAY_FRAMES", "SEQ_WINDOW", "StreamStore"]
+__all__ = [
+    "KEEP_SENT",
+    "MAX_HELD_BYTES",
+    "MAX_REPLAY_FRAMES",
+    "SEQ_WINDOW",
+    "StreamStore",
+    "frame_limit",
+]
 
 log = logging.getLogger(__name__)
 
@@ -44,7 +51,7 @@ MAX_REPLAY_FRAMES = 256
 StreamKey = tuple[str, int]
 
 
-def _limit(stream: str) -> int:
+def frame_limit(stream: str) -> int:
     """The largest framed payload ``stream`` carries (its message type's limit, else the
     codec's default limit)."""
     cls = STREAM_MESSAGES.get(stream)
@@ -104,7 +111,7 @@ class StreamStore:
         if self.roster is not None and env.sender not in self.roster:
             self.stats["foreign"] += 1
             return False
-        if len(env.payload) + HEADER_BYTES > _limit(stream):
+        if len(env.payload) + HEADER_BYTES > frame_limit(stream):
             self.stats["oversize"] += 1
             return False
         ks = (stream, env.sender)
@@ -148,7 +155,7 @@ class StreamStore:
 
     def on_sample(self, stream: str, prefix_len: int, key: str, data: bytes) -> Envelope | None:
         """A sample from the stream's subscription: the envelope if kept, else None."""
-        if len(data) > _limit(stream):
+        if len(data) > frame_limit(stream):
             self.stats["oversize"] += 1
             return None
         env = unframe(data)
@@ -195,7 +202,7 @@ class StreamStore:
         )
         new = 0
         for r in replies:
-            if not r.ok or len(r.payload) > MAX_REPLAY_FRAMES * _limit(stream) + 64:
+            if not r.ok or len(r.payload) > MAX_REPLAY_FRAMES * frame_limit(stream) + 64:
                 continue
             try:
                 frames = msgpack.unpackb(r.payload, max_array_len=MAX_REPLAY_FRAMES)

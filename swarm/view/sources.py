@@ -76,7 +76,9 @@ class LiveSource:
         from transport.observe import MissionObserver
 
         self.view = view
-        self.observer = MissionObserver(bus, run, maxlen=1_000_000)
+        # Every robot is asked for what the observer missed before the end is shown.
+        robots = range(view.setup.n_robots)
+        self.observer = MissionObserver(bus, run, maxlen=1_000_000, senders=robots)
         self.seen = {"plans": 0, "legs": 0, "ends": 0}
 
     def handle(self, item: Any) -> None:

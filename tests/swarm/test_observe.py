@@ -11,7 +11,7 @@ from swarm.testing import assert_same_result
 from tests.swarm.conftest import make_spec
 from transport import keys
 from transport.bus import Bus, BusConfig
-from transport.framing import Counted, read_counted
+from transport.framing import Counted, read_counted, unframe
 from transport.messages import Leg, MissionEnd, Plan
 from transport.observe import MissionObserver
 
@@ -72,3 +72,55 @@ def test_read_counted_refuses_what_is_not_a_counted_message():
     ]:
         out = read_counted(key, payload)
         assert isinstance(out, DecodeError) and why in str(out), (key, out)
+
+
+async def test_what_the_observer_missed_is_fetched_before_the_end(swarm_hub):
+    """Zenoh orders nothing across keys: the end can overtake the last Legs (a CI failure of
+    the live viewer), and a hub restart loses frames in flight. Here the observer hears only
+    some of a robot's Legs live (the others are only in its sender's replay store, as a lost
+    put leaves them) and none of a second robot's, which it knows only from ``senders``: it
+    hands out every Leg, once each, and the end last."""
+    from transport.codec import encode
+    from transport.framing import frame
+    from transport.store import StreamStore
+
+    run = "observe-settle"
+    end = MissionEnd(
+        run=run,
+        sender=keys.SIM_ID,
+        seq=0,
+        t=9.0,
+        reason="timeout",
+        t_end=9.0,
+        robot=None,
+        source=(5.0, 5.0),
+    )
+
+    def leg(robot: int, seq: int) -> bytes:
+        msg = Leg(run=run, sender=robot, seq=seq, t=seq, start=(0, 0), end=(1, 0), t_start=seq,
+                  t_end=seq + 1)  # fmt: skip
+        return frame(robot, seq, float(seq), encode(msg))
+
+    async with (
+        await Bus.open(BusConfig.client([swarm_hub])) as robots_bus,
+        await Bus.open(BusConfig.client([swarm_hub])) as watcher,
+    ):
+        store = StreamStore(robots_bus, run)
+        for robot, n in ((0, 6), (1, 3)):
+            for seq in range(n):
+                store.sent(keys.LEG_STREAM, unframe(leg(robot, seq)))
+        observer = MissionObserver(watcher, run, senders=[0, 1])
+        await asyncio.sleep(0.3)  # the subscriptions reach the hub
+        for seq in (0, 2, 5):  # robot 0's frames 1, 3 and 4 are lost on the way
+            robots_bus.put(keys.stream(run, keys.LEG_STREAM, 0), leg(0, seq))
+        end_key = keys.stream(run, keys.END_STREAM, keys.SIM_ID)
+        robots_bus.put(end_key, frame(keys.SIM_ID, 0, 9.0, encode(end)))
+
+        async def follow() -> list[Counted]:
+            return [item async for item in observer]
+
+        seen = await asyncio.wait_for(follow(), 10)
+    legs = sorted((c.sender, c.seq) for c in seen if isinstance(c.message, Leg))
+    assert legs == [(0, q) for q in range(6)] + [(1, q) for q in range(3)]
+    assert isinstance(seen[-1].message, MissionEnd) and observer.end == end
+    assert observer.replayed == 6 and observer.malformed == 0
