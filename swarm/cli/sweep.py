@@ -8,6 +8,7 @@ pool or, with ``--cluster``, on Dask (:mod:`swarm.sweep.cluster`, :mod:`swarm.sw
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
 import sys
 from collections.abc import Callable, Iterable
@@ -184,7 +185,34 @@ def executor_from_args(args: argparse.Namespace) -> Any:
     return DaskExecutor(spec, options)
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM ends a sweep as Ctrl-C does: the results so far and the session's wall time are
+    recorded and it exits 130. Batch schedulers (SLURM, PBS) send SIGTERM before their kill at
+    the time limit; Python's default would end the process without running any cleanup."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_sig: int, _frame: object) -> None:
+        raise KeyboardInterrupt("SIGTERM")
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
+    with _terminate_as_interrupt():
+        return _sweep(args)
+
+
+def _sweep(args: argparse.Namespace) -> int:
     executor = executor_from_args(args)
     if args.print_job_script:
         from swarm.sweep.jobqueue import job_script

@@ -339,6 +339,11 @@ def _pool_pass(
                     row = {**spec_cells(run), "status": "failed", "error": cell(repr(exc))}
                 on_row(run, row)
     except BaseException:
+        # Interrupted (Ctrl-C, SIGTERM): nobody will record what the workers are running, so
+        # they stop now rather than finish their missions orphaned.
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            with contextlib.suppress(Exception):
+                proc.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)

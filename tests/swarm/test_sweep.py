@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -460,3 +461,59 @@ def test_a_stuck_mission_is_killed_at_its_own_deadline() -> None:
     bad = next(r.run_key for r in runs if r.seed == STUCK_SEED)
     assert status.pop(bad) == "failed" and set(status.values()) == {"ok"}
     assert "killed after 2 s" in dict(rows)[bad]["error"]
+
+
+def test_sigterm_ends_a_sweep_as_ctrl_c_does(tmp_path: Path) -> None:
+    """Batch schedulers send SIGTERM before their kill at the time limit. Before: the sweep
+    died at once and its session recorded no wall time. After: the rows so far are kept, the
+    session says how long it ran and that it was interrupted, the workers stop, status 130."""
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--scenario", "case1", "--seeds", "0-39", "--jobs", "2"]  # ~3 s each
+    argv += ["--out", str(out), "--quiet", "--no-plot"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm.cli", *argv],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        start_new_session=True,
+    )
+    csv_path = out / RESULTS_CSV
+    deadline = time.monotonic() + 60
+    try:
+        while time.monotonic() < deadline:
+            if csv_path.exists() and csv_path.read_bytes().count(b"\n") >= 3:
+                break
+            time.sleep(0.02)
+        else:
+            pytest.fail("the sweep wrote no rows within 60 s")
+        proc.send_signal(signal.SIGTERM)  # the sweep's own process only, as a scheduler's
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err.decode()
+    rows = _rows(out)
+    assert 2 <= len(rows) < 40 and all(r["status"] == "ok" for r in rows)
+    session = json.loads((out / "sweep.json").read_text())["sessions"][-1]
+    assert session["interrupted"] is True and session["wall_s"] > 0
+    assert session["ran"] == len(rows)
+    gone = time.monotonic() + 1.0  # a worker left alone would finish its ~3 s mission
+    while _running_in_group(proc.pid):
+        if time.monotonic() > gone:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail("a sweep worker outlived the sweep")
+        time.sleep(0.05)
+
+
+def _running_in_group(pgid: int) -> list[int]:
+    """Processes of process group ``pgid`` that still run (zombies waiting to be reaped by
+    init do not count)."""
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                pids.append(int(stat.parent.name))
+    return pids
