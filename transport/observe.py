@@ -135,10 +135,15 @@ class MissionObserver:
                 (s, q) for s in self.streams if s != keys.END_STREAM for q in self._senders
             }
             limit = asyncio.Semaphore(SETTLE_PARALLEL)
+            asked = {"queries": 0, "answered": 0}
 
             async def one(stream: str, sender: int) -> None:
                 async with limit:
-                    await self._fetch_missed(stream, sender)
+                    # Nobody answered a whole wave (replay queries denied to a viewer role, or
+                    # every sender gone): asking the rest would cost a timeout a wave.
+                    if asked["queries"] >= SETTLE_PARALLEL and not asked["answered"]:
+                        return
+                    await self._fetch_missed(stream, sender, asked)
 
             await asyncio.gather(
                 asyncio.sleep(SETTLE_WAIT_S), *(one(s, q) for s, q in sorted(wanted))
@@ -148,7 +153,7 @@ class MissionObserver:
                 self._items.append(self._held_end)
             self._wake.set()
 
-    async def _fetch_missed(self, stream: str, sender: int) -> None:
+    async def _fetch_missed(self, stream: str, sender: int, asked: dict[str, int]) -> None:
         seen = self._seen.get((stream, sender), set())
         top = max(seen) + 1 if seen else 0
         lo = next((q for q in range(top) if q not in seen), top)  # the first gap, else the top
@@ -162,6 +167,8 @@ class MissionObserver:
                 )
             except BusError:
                 return
+            asked["queries"] += 1
+            asked["answered"] += any(r.ok for r in replies)
             n = 0
             for r in replies:
                 if not r.ok or len(r.payload) > MAX_REPLAY_FRAMES * cap + 64:

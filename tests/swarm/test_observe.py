@@ -124,3 +124,38 @@ async def test_what_the_observer_missed_is_fetched_before_the_end(swarm_hub):
     assert legs == [(0, q) for q in range(6)] + [(1, q) for q in range(3)]
     assert isinstance(seen[-1].message, MissionEnd) and observer.end == end
     assert observer.replayed == 6 and observer.malformed == 0
+
+
+async def test_settling_gives_up_when_no_sender_answers(swarm_hub):
+    """A viewer role under access control may not query (and a sender whose replay queryable
+    hangs never answers): after one wave of unanswered replay queries the observer stops asking,
+    instead of spending a query timeout on every further wave of senders."""
+    from transport.codec import encode
+    from transport.framing import frame
+    from transport.observe import SETTLE_PARALLEL, SETTLE_QUERY_S
+
+    run = "observe-mute"
+    end = MissionEnd(
+        run=run, sender=keys.SIM_ID, seq=0, t=1.0, reason="timeout", t_end=1.0, robot=None,
+        source=(0.0, 0.0),
+    )  # fmt: skip
+    async with (
+        await Bus.open(BusConfig.client([swarm_hub])) as mute,
+        await Bus.open(BusConfig.client([swarm_hub])) as watcher,
+    ):
+
+        async def never(_key: str, _payload: bytes) -> bytes:
+            await asyncio.sleep(60)
+            return b""
+
+        mute.serve(keys.root(run) + "/replay/**", never)
+        senders = range(8 * SETTLE_PARALLEL)
+        observer = MissionObserver(watcher, run, senders=senders)
+        await asyncio.sleep(0.3)
+        end_key = keys.stream(run, keys.END_STREAM, keys.SIM_ID)
+        mute.put(end_key, frame(keys.SIM_ID, 0, 1.0, encode(end)))
+        t0 = asyncio.get_running_loop().time()
+        seen = [item async for item in observer]
+        took = asyncio.get_running_loop().time() - t0
+    assert [type(c.message) for c in seen] == [MissionEnd]
+    assert took < 4 * SETTLE_QUERY_S, took  # one wave (not sixteen: 2 streams x 8 waves)
