@@ -32,7 +32,8 @@ class RobotConfig:
         crash_at_s: scheduled crash time of this robot (None: no crash).
         field_timeout_s: how long to wait for the simulator's reading: real seconds per try on
             the virtual clock (it asks again until answered); mission seconds on the wall clock
-            (one try; at least 1 s and at most ``field_timeout_s`` of real time).
+            (asked again while nobody answers, within at least 1 s and at most
+            ``field_timeout_s`` of real time).
         plan_expiry_s: a peer's plan is forgotten when this long past its planned arrival with
             no newer plan (the peer may be out of range). Peers the clock reports dead
             (``Participant.lost``, from liveliness) are dropped at once.

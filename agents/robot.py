@@ -69,10 +69,11 @@ FIELD_RETRY_S = 0.5
 """On the virtual clock a field query the simulator did not answer is sent again, every half
 second for up to two minutes (a hub restart is an outage, not a lost reading)."""
 FIELD_WALL_FLOOR_S = 1.0
-"""On the wall clock a field query waits ``field_timeout_s`` of mission time, but at least this
-long in real time (a round trip through a busy hub): a query caught in a hub restart can go
-unanswered until Zenoh's own timeout, and at 20x speed ten real seconds are 200 s of mission
-during which the robot would stand still."""
+"""On the wall clock a reading is waited for (and asked for again, ``FIELD_RETRY_S`` apart,
+while nobody answers) for ``field_timeout_s`` of mission time, but at least this long in real
+time (a round trip through a busy hub): a query caught in a hub restart can go unanswered until
+Zenoh's own timeout, and at 20x speed ten real seconds are 200 s of mission during which the
+robot would stand still."""
 RADIO, LEG, END = keys.RADIO_STREAM, keys.LEG_STREAM, keys.END_STREAM
 ROBOT_STREAMS = (RADIO, END)
 """The counted streams a robot's clock participant subscribes to."""
@@ -368,14 +369,16 @@ class Robot:
         payload = self.codec.encode(query)
         # On the virtual clock no time passes while the robot waits, so it asks again until the
         # simulator answers (a hub restart is an outage, not a lost reading); on the wall clock
-        # time moves on, and it carries on without the samples after one try.
-        tries = FIELD_TRIES if self.p.host.mode == "virtual" else 1
+        # time moves on: it asks again only within its wait for a reading, then carries on
+        # without the samples.
+        wall = self.p.host.mode != "virtual"
         replies = await self.bus.query(
             keys.field(cfg.run),
             payload,
             timeout_s=self._field_timeout_s(),
-            attempts=tries,
+            attempts=FIELD_TRIES,
             retry_s=FIELD_RETRY_S,
+            within_s=self._field_timeout_s() if wall else None,
         )
         for r in replies:
             if not r.ok:

@@ -459,16 +459,23 @@ class Bus:
         *,
         attempts: int = 1,
         retry_s: float = 0.5,
+        within_s: float | None = None,
     ) -> list[Reply]:
         """Send a query and gather every reply until all repliers finish or ``timeout_s``.
 
         Args:
             attempts: ask again, ``retry_s`` apart, while no reply is ``ok`` (nobody answered,
                 e.g. during a hub outage), at most this many times in all.
+            within_s: give up once this long has passed since the first try (each try's
+                timeout is cut to what is left); None: no limit but ``attempts``.
         """
+        loop = asyncio.get_running_loop()
+        end = None if within_s is None else loop.time() + float(within_s)
         for attempt in range(max(1, attempts)):
-            replies = await self._query_once(selector, payload, timeout_s)
-            if any(r.ok for r in replies) or attempt + 1 >= attempts:
+            wait = timeout_s if end is None else max(0.0, min(timeout_s, end - loop.time()))
+            replies = await self._query_once(selector, payload, wait)
+            last = attempt + 1 >= attempts or (end is not None and loop.time() + retry_s >= end)
+            if any(r.ok for r in replies) or last:
                 return replies
             await asyncio.sleep(retry_s)
         return replies

@@ -63,3 +63,36 @@ async def test_an_unanswered_reading_on_the_wall_clock_holds_the_robot_briefly()
         assert len(X) == len(y) == 0 and robot.stats.field_errors == 1
         assert 1.4 < waited < 4.0, waited  # ~1.5 s, not Zenoh's 30 s
         await host.close()
+
+
+async def test_a_reading_missed_in_an_outage_is_asked_for_again_within_the_wait():
+    """On the wall clock at real-time speed a hub restart (~1.7 s) fits in the robot's 10 s wait:
+    nobody answers the first tries, the simulator is back, the reading comes."""
+    async with await Bus.open(BusConfig.embedded()) as bus:
+        robot, host = _robot(bus, "wall", 1.0)
+        await robot.p.start()
+        a, b = np.array([1.0, 1.0]), np.array([3.0, 1.0])
+
+        async def back_later() -> None:
+            from transport.codec import Codec
+            from transport.messages import FieldQuery, FieldReading
+
+            await asyncio.sleep(1.2)  # the outage: no simulator to answer
+            codec = Codec(robot.cfg.arena.bounds, compact=True)
+
+            async def answer(_key: str, payload: bytes) -> bytes:
+                q = codec.decode(payload, FieldQuery)
+                values = [float(x) for x, _ in q.points]
+                reply = FieldReading(
+                    run=q.run, sender=keys.SIM_ID, seq=q.seq, t=q.t, values=values,
+                    query_seq=q.seq,
+                )  # fmt: skip
+                return codec.encode(reply)
+
+            bus.serve(keys.field(robot.cfg.run), answer)
+
+        sim = asyncio.ensure_future(back_later())
+        X, y = await robot._sense(a, b, 0.0, 2.0)
+        await sim
+        assert len(X) > 0 and np.array_equal(y, X[:, 0]) and robot.stats.field_errors == 0
+        await host.close()
