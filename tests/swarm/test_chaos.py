@@ -34,8 +34,9 @@ def _reference(tmp_path: Path, case: str, seed: int, *extra: str) -> tuple[dict,
     return json.loads((out / "result.json").read_text()), out
 
 
-async def _wait_for_mission_time(endpoint: str, run: str, t: float) -> None:
-    """Follow the run as an observer until a leg starts at or after mission time ``t``."""
+async def _wait_for_mission_time(endpoint: str, run: str, t: float) -> float:
+    """Follow the run as an observer until a leg starts at or after mission time ``t``; returns
+    that leg's start."""
     from transport.bus import Bus
     from transport.messages import Leg
     from transport.observe import MissionObserver
@@ -43,13 +44,15 @@ async def _wait_for_mission_time(endpoint: str, run: str, t: float) -> None:
     async with await Bus.open(BusConfig.client([endpoint])) as bus:
         observer = MissionObserver(bus, run, streams=("sim/leg",))
 
-        async def follow() -> None:
+        async def follow() -> float:
             async for item in observer:
                 if isinstance(item.message, Leg) and item.message.t_start >= t:
-                    return
+                    return float(item.message.t_start)
+            raise AssertionError("the mission ended first")
 
-        await asyncio.wait_for(follow(), 60)
+        seen = await asyncio.wait_for(follow(), 60)
         observer.close()
+        return seen
 
 
 def test_hub_sigkill_and_restart_mid_mission_gives_the_undisturbed_result(
@@ -224,3 +227,26 @@ def test_hub_restart_on_the_wall_clock_is_an_outage_not_a_loss(
         result["outages"],
         sim.tail(),
     )
+
+
+def test_hub_restart_as_a_wall_clock_mission_ends_loses_no_robot(
+    spawn_hub, spawn_simulator, spawn_agents
+):
+    """Before: the end was one put, lost while the hub was down, so the robots drove on and
+    their process exited 1 when the simulator left; the end-of-mission collection gave up on a
+    silent robot after four tries a second apart. After: the end is announced again until the
+    runner closes and the collection waits out the outage: every robot reports, agents exit 0."""
+    hub = spawn_hub()
+    run = "chaos-wall-hub-end"
+    speed, t_max = 20.0, 60.0
+    options = {"clock": "wall", "speed": speed, "t_max": t_max}
+    sim = spawn_simulator(hub.endpoint, "case1", run, **options)
+    agents = spawn_agents(hub.endpoint, "case1", run, robots="0-4", **options)
+    seen = asyncio.run(_wait_for_mission_time(hub.endpoint, run, 30.0))
+    time.sleep(max(0.0, (t_max - 2.0 - seen) / speed))  # the outage spans the end
+    hub.restart(delay_s=1.0)
+    result = sim.json(90)
+    assert sim.returncode == 0, sim.tail()
+    assert result["status"] == "complete" and result["lost_robots"] == []
+    assert None not in result["decisions"], result["decisions"]
+    assert agents.wait(30) == 0, agents.tail()
