@@ -371,14 +371,14 @@ class Robot:
         # simulator answers (a hub restart is an outage, not a lost reading); on the wall clock
         # time moves on: it asks again only within its wait for a reading, then carries on
         # without the samples.
-        wall = self.p.host.mode != "virtual"
+        wait_s = self._field_timeout_s()
         replies = await self.bus.query(
             keys.field(cfg.run),
             payload,
-            timeout_s=self._field_timeout_s(),
+            timeout_s=wait_s,
             attempts=FIELD_TRIES,
             retry_s=FIELD_RETRY_S,
-            within_s=self._field_timeout_s() if wall else None,
+            within_s=wait_s if self.p.host.mode != "virtual" else None,
         )
         for r in replies:
             if not r.ok:

@@ -24,18 +24,15 @@ waits ``SETTLE_WAIT_S`` for stragglers), hands those out, and then the end.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from collections import deque
 from collections.abc import Iterable
-
-import msgpack
 
 from transport import keys
 from transport.bus import Bus
 from transport.errors import BusError, DecodeError
 from transport.framing import Counted, read_counted
 from transport.messages import MissionEnd
-from transport.store import MAX_REPLAY_FRAMES, frame_limit
+from transport.store import MAX_REPLAY_FRAMES, ask_replay
 
 __all__ = ["SETTLE_WAIT_S", "MissionObserver"]
 
@@ -107,26 +104,28 @@ class MissionObserver:
             for s in self.streams
         ]
 
-    def _on_sample(self, key: str, payload: bytes) -> None:  # on the loop
+    def _on_sample(self, key: str, payload: bytes) -> bool:  # on the loop
+        """Take one frame heard on ``key``; True if it was new (buffered, or the held end)."""
         item = read_counted(key, payload)
         if isinstance(item, DecodeError) or item.run != self.run:
             self.malformed += 1
-            return
+            return False
         seen = self._seen.setdefault((item.stream, item.sender), set())
         if item.seq in seen:
             self.duplicates += 1
-            return
+            return False
         seen.add(item.seq)
         if isinstance(item.message, MissionEnd) and self._stop_at_end:
             if self._held_end is None:
                 self._held_end = item
                 self._settling = asyncio.ensure_future(self._settle())
-            return
+            return True
         if len(self._items) >= self._maxlen:
             self._items.popleft()
             self.dropped += 1
         self._items.append(item)
         self._wake.set()
+        return True
 
     async def _settle(self) -> None:
         """Fetch what the senders sent and this observer missed, then release the end."""
@@ -157,32 +156,23 @@ class MissionObserver:
         seen = self._seen.get((stream, sender), set())
         top = max(seen) + 1 if seen else 0
         lo = next((q for q in range(top) if q not in seen), top)  # the first gap, else the top
-        key, cap = keys.stream(self.run, stream, sender), frame_limit(stream)
+        key = keys.stream(self.run, stream, sender)
         while not self._closed:
+            hi = lo + MAX_REPLAY_FRAMES
             try:
-                replies = await self._bus.query(
-                    keys.replay(self.run, stream, sender),
-                    msgpack.packb([lo, lo + MAX_REPLAY_FRAMES]),
-                    timeout_s=SETTLE_QUERY_S,
+                got = await ask_replay(
+                    self._bus, self.run, stream, sender, lo, hi, timeout_s=SETTLE_QUERY_S
                 )
             except BusError:
                 return
             asked["queries"] += 1
-            asked["answered"] += any(r.ok for r in replies)
-            n = 0
-            for r in replies:
-                if not r.ok or len(r.payload) > MAX_REPLAY_FRAMES * cap + 64:
-                    continue
-                with contextlib.suppress(Exception):
-                    frames = msgpack.unpackb(r.payload, max_array_len=MAX_REPLAY_FRAMES)
-                    n = max(n, len(frames))
-                    for data in frames:
-                        before = len(self._items)
-                        self._on_sample(key, data if isinstance(data, bytes) else b"")
-                        self.replayed += len(self._items) - before
-            if n < MAX_REPLAY_FRAMES:
+            asked["answered"] += got.answered
+            self.malformed += got.malformed
+            for data in got.frames:
+                self.replayed += self._on_sample(key, data)
+            if len(got.frames) < MAX_REPLAY_FRAMES:
                 return
-            lo += MAX_REPLAY_FRAMES
+            lo = hi
 
     def receive_nowait(self) -> Counted | None:
         """The oldest buffered message, or None."""

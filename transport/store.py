@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 from collections import deque
+from dataclasses import dataclass
 
 import msgpack
 
@@ -30,8 +31,9 @@ __all__ = [
     "MAX_HELD_BYTES",
     "MAX_REPLAY_FRAMES",
     "SEQ_WINDOW",
+    "Replayed",
     "StreamStore",
-    "frame_limit",
+    "ask_replay",
 ]
 
 log = logging.getLogger(__name__)
@@ -51,11 +53,48 @@ MAX_REPLAY_FRAMES = 256
 StreamKey = tuple[str, int]
 
 
-def frame_limit(stream: str) -> int:
+def _limit(stream: str) -> int:
     """The largest framed payload ``stream`` carries (its message type's limit, else the
     codec's default limit)."""
     cls = STREAM_MESSAGES.get(stream)
     return HEADER_BYTES + (MAX_BYTES[cls] if cls is not None else MAX_MESSAGE_BYTES)
+
+
+@dataclass
+class Replayed:
+    """What a sender's replay queryable answered: ``frames`` (framed bytes, as sent),
+    ``malformed`` (answers or items that were not a list of bytes), ``answered`` (whether
+    anyone replied at all: a replay query may be denied, or the sender gone)."""
+
+    frames: list[bytes]
+    malformed: int
+    answered: bool
+
+
+async def ask_replay(
+    bus: Bus, run: str, stream: str, sender: int, lo: int, hi: int, *, timeout_s: float
+) -> Replayed:
+    """Ask ``sender``'s replay queryable for its frames ``lo .. hi - 1`` (at most
+    ``MAX_REPLAY_FRAMES`` come back); answers larger than that many frames can be are refused."""
+    replies = await bus.query(
+        keys.replay(run, stream, sender), msgpack.packb([lo, hi]), timeout_s=timeout_s
+    )
+    out = Replayed([], 0, any(r.ok for r in replies))
+    cap = MAX_REPLAY_FRAMES * _limit(stream) + 64
+    for r in replies:
+        if not r.ok or len(r.payload) > cap:
+            continue
+        try:
+            frames = msgpack.unpackb(r.payload, max_array_len=MAX_REPLAY_FRAMES)
+        except Exception:
+            out.malformed += 1
+            continue
+        for data in frames if isinstance(frames, list) else ():
+            if isinstance(data, bytes):
+                out.frames.append(data)
+            else:
+                out.malformed += 1
+    return out
 
 
 class StreamStore:
@@ -111,7 +150,7 @@ class StreamStore:
         if self.roster is not None and env.sender not in self.roster:
             self.stats["foreign"] += 1
             return False
-        if len(env.payload) + HEADER_BYTES > frame_limit(stream):
+        if len(env.payload) + HEADER_BYTES > _limit(stream):
             self.stats["oversize"] += 1
             return False
         ks = (stream, env.sender)
@@ -155,7 +194,7 @@ class StreamStore:
 
     def on_sample(self, stream: str, prefix_len: int, key: str, data: bytes) -> Envelope | None:
         """A sample from the stream's subscription: the envelope if kept, else None."""
-        if len(data) > frame_limit(stream):
+        if len(data) > _limit(stream):
             self.stats["oversize"] += 1
             return None
         env = unframe(data)
@@ -197,25 +236,16 @@ class StreamStore:
 
     async def fetch(self, stream: str, sender: int, lo: int, hi: int) -> int:
         """Ask ``sender`` again for its frames ``lo .. hi - 1``; returns how many were new."""
-        replies = await self.bus.query(
-            keys.replay(self.run, stream, sender), msgpack.packb([lo, hi]), timeout_s=2.0
-        )
+        got = await ask_replay(self.bus, self.run, stream, sender, lo, hi, timeout_s=2.0)
+        self.stats["malformed"] += got.malformed
         new = 0
-        for r in replies:
-            if not r.ok or len(r.payload) > MAX_REPLAY_FRAMES * frame_limit(stream) + 64:
-                continue
-            try:
-                frames = msgpack.unpackb(r.payload, max_array_len=MAX_REPLAY_FRAMES)
-            except Exception:
+        for data in got.frames:
+            env = unframe(data)
+            if env is None or env.sender != sender or not lo <= env.seq < hi:
                 self.stats["malformed"] += 1
                 continue
-            for data in frames if isinstance(frames, list) else ():
-                env = unframe(data) if isinstance(data, bytes) else None
-                if env is None or env.sender != sender or not lo <= env.seq < hi:
-                    self.stats["malformed"] += 1
-                    continue
-                if self.ingest(stream, env):
-                    new += 1
+            if self.ingest(stream, env):
+                new += 1
         self.stats["replayed"] += new
         if new:
             log.info("replayed %d frame(s) of sender %d on %s", new, sender, stream)

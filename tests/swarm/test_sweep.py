@@ -301,27 +301,33 @@ def test_failed_mission_is_a_row_and_the_sweep_goes_on(tmp_path: Path) -> None:
         assert isinstance(first["source"]["dirty"], bool)
 
 
+def _sweep_process(argv: list[str], *, stderr: int) -> subprocess.Popen:
+    """``swarm sweep ARGV`` in a process group of its own (its workers join it)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "swarm.cli", *argv],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        start_new_session=True,
+    )
+
+
+def _wait_for_rows(csv_path: Path, n: int, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not (csv_path.exists() and csv_path.read_bytes().count(b"\n") >= n + 1):  # + header
+        if time.monotonic() > deadline:
+            pytest.fail(f"the sweep wrote fewer than {n} rows within {timeout_s:g} s")
+        time.sleep(0.02)
+
+
 def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     argv = ["sweep", "--scenario", "smoke", "--seeds", "0-19", "--jobs", "1"]
     argv += ["--out", str(out), "--quiet", "--no-plot"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarm.cli", *argv],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
+    proc = _sweep_process(argv, stderr=subprocess.DEVNULL)
     csv_path = out / RESULTS_CSV
-    deadline = time.monotonic() + 60
     try:
-        while time.monotonic() < deadline:
-            if csv_path.exists() and csv_path.read_bytes().count(b"\n") >= 3:  # header + 2 rows
-                break
-            time.sleep(0.02)
-        else:
-            pytest.fail("the sweep wrote no rows within 60 s")
+        _wait_for_rows(csv_path, 2)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its worker, mid-sweep
         proc.wait(10)
@@ -470,23 +476,9 @@ def test_sigterm_ends_a_sweep_as_ctrl_c_does(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     argv = ["sweep", "--scenario", "case1", "--seeds", "0-39", "--jobs", "2"]  # ~3 s each
     argv += ["--out", str(out), "--quiet", "--no-plot"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "swarm.cli", *argv],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        start_new_session=True,
-    )
-    csv_path = out / RESULTS_CSV
-    deadline = time.monotonic() + 60
+    proc = _sweep_process(argv, stderr=subprocess.PIPE)
     try:
-        while time.monotonic() < deadline:
-            if csv_path.exists() and csv_path.read_bytes().count(b"\n") >= 3:
-                break
-            time.sleep(0.02)
-        else:
-            pytest.fail("the sweep wrote no rows within 60 s")
+        _wait_for_rows(out / RESULTS_CSV, 2)
         proc.send_signal(signal.SIGTERM)  # the sweep's own process only, as a scheduler's
         _, err = proc.communicate(timeout=30)
     finally:
