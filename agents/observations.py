@@ -114,13 +114,12 @@ class ObservationLog:
     def add(self, X: np.ndarray, y: np.ndarray, own: bool, key: Hashable | None = None) -> None:
         """Append observations at positions ``X`` (k x 2) with values ``y`` (k); ``key`` names
         the radio message they came in (its rows are then shared with the process's robots)."""
-        X, y = _checked(X, y)
-        if len(y) == 0:
-            return
         if key is None:
             start, stop = self.store.append(X, y)
-        else:
+        else:  # the arrays as given: the store recognises a once-decoded message's by identity
             start, stop = self.store.shared(key, X, y)
+        if stop == start:
+            return
         need = self._n + (stop - start)
         if need > len(self._rows):
             self._rows = _grown(self._rows, self._n, need)

@@ -6,7 +6,9 @@ from the code as it stood before the structure refactor (issue 9), at each case'
 again when issue 12 rebuilt its field. Each mission is run again
 through the ``swarm`` CLI, in one process and with ``--processes 2``, and its result (every
 recorded field; fields added since are allowed), its leg trace (``legs.csv``) and its message
-log (``messages.csv``) must equal the recording exactly.
+log (``messages.csv``) must equal the recording exactly. Both run as processes of their own at
+the recordings' numeric platform (``record.PLATFORM_ENV``: numpy and OpenBLAS held to their AVX2
+kernels), since the last bit of float64 arithmetic depends on the SIMD kernels a CPU selects.
 """
 
 from __future__ import annotations
@@ -16,8 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from swarm.cli import main
-from tests.data.golden.record import ALPHAS, VOLATILE
+from tests.data.golden.record import VOLATILE, platform_supported, run
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
 CASES = [p.name for p in sorted(GOLDEN.iterdir()) if p.is_dir()]
@@ -27,17 +28,18 @@ def test_golden_set_is_complete() -> None:
     assert [f"case{c}-seed{s}" for c in range(1, 5) for s in range(3)] == CASES
 
 
+SUPPORTED, WHY_NOT = platform_supported()
+
+
+@pytest.mark.skipif(not SUPPORTED, reason=WHY_NOT)
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("processes", [0, 2])
 @pytest.mark.parametrize("name", CASES)
-def test_mission_matches_recording(name: str, processes: int, tmp_path: Path, capsys) -> None:
+def test_mission_matches_recording(name: str, processes: int, tmp_path: Path) -> None:
     case, seed = name.split("-seed")
     out = tmp_path / "run"
-    argv = ["run", case, "--seed", seed, "--processes", str(processes), "--quiet"]
-    argv += ["--alpha", ALPHAS[case]]  # the defaults they were recorded at (issue 12: now auto)
-    status = main([*argv, "--out", str(out), "--json"])
-    assert status == 0
-    result = json.loads(capsys.readouterr().out)
+    # at the alphas they were recorded at (issue 12 made the default auto); exit 0 or it raises
+    result = run(case, int(seed), processes, out)
     want = json.loads((GOLDEN / name / "result.json").read_text())
     got = {k: result.get(k, "<missing>") for k in want if k not in VOLATILE}
     assert got == {k: v for k, v in want.items() if k not in VOLATILE}

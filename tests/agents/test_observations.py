@@ -93,3 +93,30 @@ def test_a_message_whose_content_differs_from_its_key_is_stored_apart() -> None:
     assert len(store) == 2
     np.testing.assert_array_equal(b.arrays()[0], [[1.0, 2.0], [9.0, 9.0]])
     np.testing.assert_array_equal(a.arrays()[1], [3.0])
+
+
+def test_the_arrays_of_a_once_decoded_message_are_taken_without_a_comparison(monkeypatch) -> None:
+    """Every robot of a process is handed the same read-only arrays of a decoded Plan: the logs
+    must pass those very objects to the store, which then recognises them by identity (the
+    issue-11 profile at 100 robots found every delivery compared element by element)."""
+    import agents.observations as observations
+
+    store = observations.ObservationStore()
+    X, y = np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([5.0, 6.0])
+    X.setflags(write=False)
+    y.setflags(write=False)
+    logs = [ObservationLog(store=store) for _ in range(3)]
+    logs[0].add(X, y, False, key=(7, 1))
+
+    def compared(*_args, **_kwargs):
+        raise AssertionError("the same decoded arrays were compared")
+
+    monkeypatch.setattr(observations.np, "array_equal", compared)
+    monkeypatch.setattr(observations, "_checked", compared)
+    for log in logs[1:]:
+        log.add(X, y, False, key=(7, 1))
+    monkeypatch.undo()
+    assert len(store) == 2
+    for log in logs:
+        np.testing.assert_array_equal(log.arrays()[0], X)
+        np.testing.assert_array_equal(log.arrays()[1], y)

@@ -13,12 +13,24 @@ Recorded on 2026-12-16 from commit 9dde921 (before the structure refactor of iss
 the refactor can be shown not to change a single seeded result. Re-recorded for issues 11 and 12
 (after merging both): hyperparameters fitted on a subset, incremental thinning and the Newton x̄*
 search change outcomes (measured over seeds in ``docs/performance.md``), and case 3's field was
-rebuilt (its decoys now lie beside the way to the source).
+rebuilt (its decoys now lie beside the way to the source). Re-recorded on 2026-12-21 when the
+acquisition's σ came from the kernel's expansion on the reachable disc (the same values to float64
+rounding, so the legs' g and h columns and, through near-ties, some endings moved; measured over
+seeds in ``docs/performance.md``), and from then on on a pinned numeric platform (below).
+
+A seeded mission repeats bit for bit on one numeric platform, not across all of them: numpy
+dispatches its float64 kernels (exp, sums, products) by the CPU's SIMD level, and OpenBLAS its
+BLAS and LAPACK kernels, and the AVX-512 kernels round differently in the last bit from the AVX2
+ones (a new machine of this workplace, an AVX-512 EPYC, failed every recording made on an AVX2
+one). ``PLATFORM_ENV`` pins both to the x86-64-v3 (AVX2 + FMA) level, so the recordings hold on
+any x86-64 machine that has it; the replay skips elsewhere (``platform_supported``).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -47,11 +59,34 @@ VOLATILE = {
 }
 
 
+PLATFORM_ENV = {
+    # numpy: no dispatch above x86-64-v3 (its AVX-512 groups); names it does not know are ignored
+    "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_SKX AVX512_CLX AVX512_CNL AVX512_ICL AVX512_SPR",
+    # OpenBLAS (numpy's and scipy's copies): the Haswell kernels, AVX2 + FMA
+    "OPENBLAS_CORETYPE": "Haswell",
+}
+"""The environment every recorded and replayed mission runs in (set before numpy loads)."""
+
+
+def platform_supported() -> tuple[bool, str]:
+    """Whether this machine can run at ``PLATFORM_ENV``'s level, and why not."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False, f"the recordings are of x86-64 arithmetic (this is {platform.machine()})"
+    import numpy as np
+
+    features = np._core._multiarray_umath.__cpu_features__
+    if not (features.get("AVX2") and features.get("FMA3")):
+        return False, "the recordings need AVX2 and FMA (x86-64-v3)"
+    return True, ""
+
+
 def run(case: str, seed: int, processes: int, out: Path) -> dict:
+    """One mission through the CLI, in a process of its own at ``PLATFORM_ENV``."""
     cmd = [sys.executable, "-m", "swarm.cli", "run", case, "--seed", str(seed), "--quiet"]
     cmd += ["--alpha", ALPHAS[case]]
     cmd += ["--processes", str(processes), "--out", str(out), "--json"]
-    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    env = {**os.environ, **PLATFORM_ENV}
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
     return json.loads(done.stdout)
 
 
@@ -60,6 +95,9 @@ def comparable(result: dict) -> dict:
 
 
 def main(cases: list[str]) -> None:
+    ok, why = platform_supported()
+    if not ok:
+        raise SystemExit(f"cannot record here: {why}")
     unknown = sorted(set(cases) - set(CASES))
     if unknown:
         raise SystemExit(f"unknown case {unknown[0]!r} (expected some of {', '.join(CASES)})")
