@@ -7,6 +7,7 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import statistics
 
 import pytest
 
@@ -33,7 +34,7 @@ def test_case2_five_robots_finds_the_source():
     assert r.alpha == "auto"  # the built-ins' default: the adaptive alpha
     # the straight-line bound: (|source - start| - eps) / V, and nothing beats it
     assert r.bound_s == pytest.approx((math.hypot(*r.source) - 0.05) / 0.1)
-    assert r.bound_s <= r.completion_time_s <= 1.3 * r.bound_s
+    assert r.bound_s <= r.completion_time_s <= 2.0 * r.bound_s  # per seed: see the spread below
     assert 0 < r.completion_time_s <= r.t_max_s and r.noise_std == 0.0
     assert r.found_by in range(5)
     assert r.lost_robots == []
@@ -45,6 +46,19 @@ def test_case2_five_robots_finds_the_source():
     assert r.mapping_rmse is not None and r.mapping_rmse < 0.2
     # g is the normalised mean latent std along the path: in (0, 1].
     assert 0.0 < r.knowledge_gain_mean <= 1.0
+
+
+def test_case2_completion_over_seeds_stays_near_the_straight_line_bound():
+    """How close to the bound one seed lands is chaotic (the last bit of the arithmetic moves it:
+    seed 0 took 1.13x on an AVX2 machine, 1.47x on an AVX-512 one), so the quality is asserted on
+    the spread: over seeds 0-5 the median is within 1.3x the bound and no seed takes 1.8x."""
+    ratios = []
+    for seed in range(6):
+        r = _result(make_spec("case2", robots=5, seed=seed))
+        assert r.success and r.reason == "found", seed
+        ratios.append(r.completion_time_s / r.bound_s)
+    assert all(1.0 <= q < 1.8 for q in ratios), ratios
+    assert statistics.median(ratios) <= 1.3, ratios
 
 
 def test_same_seed_same_result_in_one_process_and_across_processes():
