@@ -185,6 +185,9 @@ class Robot:
             mean, std = np.zeros(len(pts)), np.ones(len(pts))
         elif q.std:
             mean, std = model.predict(pts, return_std=True)
+        elif isinstance(model, GaussianProcess) and model.X_.shape[1] == 2:
+            # the grid mean by the kernel's separability: 2 small exponentials, not nx·ny·n
+            mean, std = model.predict_mean_grid(xs, ys).T, None
         else:
             mean, std = model.predict(pts), None
         reply = KnowledgeReply(
@@ -449,7 +452,8 @@ class Robot:
             s.aoi_sum_s += age
             s.aoi_max_s = max(s.aoi_max_s, age)
             self._add(plan.obs_X, plan.obs_y, own=False, key=(sender, seq))
-            dist = float(np.linalg.norm(np.subtract(plan.waypoint, plan.position)))
+            (x0, y0), (x1, y1) = plan.position, plan.waypoint
+            dist = math.hypot(x1 - x0, y1 - y0)  # np.linalg.norm costs ~5 µs on a pair
             old = self._peers.get(sender)
             if old is None or seq > old.seq:
                 self._peers[sender] = _PeerPlan(

@@ -8,7 +8,10 @@
 the prior latent std σ_f, so g ∈ [0, 1] like h. h is in metres (not rescaled; see docs).
 
 Candidates lie on rays from x_r; the σ samples of a ray are shared by all its candidate radii
-(cumulative trapezoid), so one batched σ evaluation scores the whole fan.
+(cumulative trapezoid), so one batched σ evaluation scores the whole fan. Every candidate lies in
+the reachable disc, so σ there comes from the kernel's expansion on that disc
+(``agents.brain.disc_variance``: equal to the direct solve to float64 rounding) whenever the disc
+is small against the length-scale, from the direct solve otherwise.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.brain.disc_variance import DiscVariance, disc_variance
 from agents.brain.gp import GaussianProcess, VarianceModel
 from transport.geometry import Arena
 
@@ -177,7 +181,9 @@ def path_gain(
     return (s[:, 1:] + s[:, :-1]).sum(axis=1) / (2.0 * (n_nodes - 1))
 
 
-def _ray_gain(vm: VarianceModel, position, dirs, lengths, n_radii) -> tuple[np.ndarray, np.ndarray]:
+def _ray_gain(
+    vm: VarianceModel | DiscVariance, position, dirs, lengths, n_radii
+) -> tuple[np.ndarray, np.ndarray]:
     """g at radii r_k = k·len/n_radii (k = 1..n_radii) of every ray, sharing σ samples.
 
     Returns (points (n_rays, n_radii, 2), g (n_rays, n_radii)).
@@ -194,19 +200,31 @@ def _ray_gain(vm: VarianceModel, position, dirs, lengths, n_radii) -> tuple[np.n
 
 def pseudo_inputs(segments: np.ndarray, spacing_m: float) -> np.ndarray:
     """Peers' planned sample points: along each segment (start, end) every ``spacing_m`` metres
-    after the start, and the end point itself (the samples the peer will take)."""
+    after the start, and the end point itself (the samples the peer will take).
+
+    Segment by segment in order: points a + u(b - a) at u = k·spacing/|b - a|, k = 1, 2, ...,
+    ⌊|b - a|/spacing + 1e-9⌋, then u = 1 unless the last step already lands within 1e-9 of the
+    end; a segment shorter than 1e-12 m gives its end b. All segments at once (at 100 robots a
+    decision samples 99 of them), with the arithmetic of the one-segment formula.
+    """
     segs = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
-    out = []
-    for a, b in segs:
-        length = float(np.hypot(*(b - a)))
-        if length <= 1e-12:
-            out.append(b[None, :])
-            continue
-        u = np.arange(1, math.floor(length / spacing_m + 1e-9) + 1) * spacing_m / length
-        if u.size == 0 or u[-1] < 1.0 - 1e-9:
-            u = np.append(u, 1.0)
-        out.append(a + u[:, None] * (b - a))
-    return np.vstack(out) if out else np.zeros((0, 2))
+    if not len(segs):
+        return np.zeros((0, 2))
+    a, b = segs[:, 0], segs[:, 1]
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    moving = length > 1e-12
+    safe = np.where(moving, length, 1.0)
+    steps = np.where(moving, np.floor(length / spacing_m + 1e-9), 0.0).astype(np.int64)
+    lands = moving & (steps > 0) & ((steps * spacing_m) / safe >= 1.0 - 1e-9)
+    count = np.where(moving, steps + ~lands, 1)
+    seg = np.repeat(np.arange(len(segs)), count)
+    k = np.arange(len(seg)) - np.repeat(np.cumsum(count) - count, count) + 1
+    u = np.where(k <= steps[seg], (k * spacing_m) / safe[seg], 1.0)
+    pts = a[seg] + u[:, None] * d[seg]
+    still = ~moving[seg]
+    pts[still] = b[seg[still]]
+    return pts
 
 
 @dataclass
@@ -252,7 +270,8 @@ def maximize_acquisition(
     itself is a candidate when within reach). Refinement: ``refine_rounds`` rounds of four rays
     at ±¼, ±½ of the current angular spacing around the best ray (halving the spacing each
     round), each scored at ``refine_radii`` radii. Every candidate satisfies both constraints by
-    construction.
+    construction. σ comes from ``disc_variance(vm, x_r, reach_m)`` when it applies (the same
+    values to float64 rounding, a fraction of the cost), else from ``vm`` directly.
 
     ``alpha`` is α of Eq. (8), or a function ``alpha(dh, dg)`` of the spreads of h and g over the
     coarse fan (an adaptive α, ``agents.brain.alpha``); it is evaluated once, before refinement.
@@ -273,7 +292,9 @@ def maximize_acquisition(
     lengths = np.minimum(ray_lengths(position, dirs, arena), reach_m)
     if d_star > 1e-12:
         lengths[-1] = min(lengths[-1], d_star)
-    pts, g = _ray_gain(vm, position, dirs, lengths, n_radii)
+    disc = disc_variance(vm, position, reach_m)
+    sigma: VarianceModel | DiscVariance = vm if disc is None else disc
+    pts, g = _ray_gain(sigma, position, dirs, lengths, n_radii)
     h = source_term(pts, x_star)
     live = lengths > 0.0
     dh = float(np.ptp(h[live])) if live.any() else 0.0
@@ -291,7 +312,7 @@ def maximize_acquisition(
         a = best_angle + spacing * np.array([-0.5, -0.25, 0.25, 0.5])
         rd = np.stack([np.cos(a), np.sin(a)], axis=1)
         rl = np.minimum(ray_lengths(position, rd, arena), reach_m)
-        rp, rg = _ray_gain(vm, position, rd, rl, refine_radii)
+        rp, rg = _ray_gain(sigma, position, rd, rl, refine_radii)
         rh = source_term(rp, x_star)
         rf = alpha * rh + (1.0 - alpha) * rg
         rf[rl <= 0.0] = -np.inf

@@ -91,6 +91,37 @@ def test_pseudo_inputs_at_sample_spacing():
     assert pseudo_inputs(np.zeros((0, 2, 2)), 0.1).shape == (0, 2)
 
 
+def _pseudo_inputs_one_by_one(segments, spacing_m):
+    """The definition, one segment at a time (the loop the vectorised version replaced)."""
+    out = []
+    for a, b in np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2):
+        length = float(np.hypot(*(b - a)))
+        if length <= 1e-12:
+            out.append(b[None, :])
+            continue
+        u = np.arange(1, math.floor(length / spacing_m + 1e-9) + 1) * spacing_m / length
+        if u.size == 0 or u[-1] < 1.0 - 1e-9:
+            u = np.append(u, 1.0)
+        out.append(a + u[:, None] * (b - a))
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_pseudo_inputs_equal_the_one_segment_definition_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(-20.0, 20.0, (300, 2))
+    ang = rng.uniform(0.0, 2.0 * math.pi, 300)
+    length = rng.choice([0.0, 1e-13, 0.05, 0.1, 0.3, 1.0, 0.7 + 1e-12], 300)
+    length = np.where(rng.uniform(size=300) < 0.5, length, rng.uniform(0.0, 1.5, 300))
+    b = a + length[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    b[::17] = a[::17]  # segments of zero length
+    segs = np.stack([a, b], axis=1)
+    for spacing in (0.1, 0.07, 1.0):
+        np.testing.assert_array_equal(
+            pseudo_inputs(segs, spacing), _pseudo_inputs_one_by_one(segs, spacing)
+        )
+
+
 def test_goes_to_x_star_when_it_is_within_reach(gp):
     vm = gp.with_pseudo_inputs(None)
     pos, star = np.array([1.0, 1.0]), np.array([1.3, 1.4])

@@ -15,8 +15,9 @@ the refactor can be shown not to change a single seeded result. Re-recorded for 
 search change outcomes (measured over seeds in ``docs/performance.md``), and case 3's field was
 rebuilt (its decoys now lie beside the way to the source). Re-recorded on 2026-12-21 when the
 acquisition's σ came from the kernel's expansion on the reachable disc (the same values to float64
-rounding, so the legs' g and h columns and, through near-ties, some endings moved; measured over
-seeds in ``docs/performance.md``), and from then on on a pinned numeric platform (below).
+rounding): of all twelve missions only ``knowledge_gain_mean`` moved, in its 12th digit (the mean
+of g); every leg, message and other result field stayed bit for bit. From then on the missions
+run on a pinned numeric platform (below).
 
 A seeded mission repeats bit for bit on one numeric platform, not across all of them: numpy
 dispatches its float64 kernels (exp, sums, products) by the CPU's SIMD level, and OpenBLAS its
