@@ -32,7 +32,7 @@ import numpy as np
 
 from agents.blas import pin_one_blas_thread
 from agents.brain.gp import GaussianProcess
-from agents.brain.knowledge import fit_knowledge_model, policy_knowledge_model
+from agents.brain.knowledge import fit_knowledge_model, knowledge_grid, policy_knowledge_model
 from agents.brain.policy import DecisionState, Policy
 from agents.config import RobotConfig
 from agents.observations import ObservationLog, ObservationStore
@@ -175,28 +175,14 @@ class Robot:
         q = self.codec.decode(payload, KnowledgeQuery)
         if isinstance(q, DecodeError):
             raise ValueError(f"bad knowledge query: {q.reason}")
-        xs = np.linspace(q.bounds[0][0], q.bounds[0][1], q.nx)
-        ys = np.linspace(q.bounds[1][0], q.bounds[1][1], q.ny)
-        gx, gy = np.meshgrid(xs, ys)
-        pts = np.column_stack([gx.ravel(), gy.ravel()])
-        model = self.knowledge_model()
-        std: np.ndarray | None
-        if model is None:
-            mean, std = np.zeros(len(pts)), np.ones(len(pts))
-        elif q.std:
-            mean, std = model.predict(pts, return_std=True)
-        elif isinstance(model, GaussianProcess) and model.X_.shape[1] == 2:
-            # the grid mean by the kernel's separability: 2 small exponentials, not nx·ny·n
-            mean, std = model.predict_mean_grid(xs, ys).T, None
-        else:
-            mean, std = model.predict(pts), None
+        mean, std = knowledge_grid(self.knowledge_model(), q.bounds, q.nx, q.ny, q.std)
         reply = KnowledgeReply(
             run=self.cfg.run,
             sender=self.cfg.robot,
             seq=0,
             t=self.p.now(),
-            mean=np.asarray(mean).reshape(q.ny, q.nx),
-            std=None if std is None else np.maximum(np.asarray(std), 0.0).reshape(q.ny, q.nx),
+            mean=mean,
+            std=std,
             n_obs=len(self._obs),
             decisions=self.stats.decisions,
         )

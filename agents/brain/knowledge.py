@@ -16,7 +16,7 @@ from agents.brain.gp import GaussianProcess
 from agents.brain.policy import MotionSpec, Policy
 from transport.geometry import Arena
 
-__all__ = ["KNOWLEDGE_N_MAX", "fit_knowledge_model", "policy_knowledge_model"]
+__all__ = ["KNOWLEDGE_N_MAX", "fit_knowledge_model", "knowledge_grid", "policy_knowledge_model"]
 
 KNOWLEDGE_N_MAX = 400
 """Observations kept (thinned spatially, full resolution near the robot) for the fitted GP."""
@@ -48,3 +48,33 @@ def fit_knowledge_model(
     model = arena_gp(arena, motion)
     model.fit(X[keep], y[keep])
     return model
+
+
+def knowledge_grid(
+    model: GaussianProcess | None,
+    bounds: np.ndarray,
+    nx: int,
+    ny: int,
+    std: bool,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """A knowledge map: the model's mean (and latent std if ``std``) on an nx × ny grid.
+
+    The grid spans ``bounds`` = [[x_lo, x_hi], [y_lo, y_hi]] with both ends included; the arrays
+    have shape (ny, nx), row j at y_j. Without a model, mean 0 and std 1 (the prior, asked for
+    or not). The mean
+    alone of a 2-D ``GaussianProcess`` comes from the kernel's separability
+    (``predict_mean_grid``: two small exponentials and a product instead of nx·ny·n), equal to
+    ``predict`` to rounding; any other model is asked point by point.
+    """
+    xs = np.linspace(bounds[0][0], bounds[0][1], nx)
+    ys = np.linspace(bounds[1][0], bounds[1][1], ny)
+    if model is None:
+        return np.zeros((ny, nx)), np.ones((ny, nx))
+    if not std and isinstance(model, GaussianProcess) and model.X_.shape[1] == 2:
+        return model.predict_mean_grid(xs, ys).T, None
+    gx, gy = np.meshgrid(xs, ys)
+    pts = np.column_stack([gx.ravel(), gy.ravel()])
+    if std:
+        mean, sd = model.predict(pts, return_std=True)
+        return np.asarray(mean).reshape(ny, nx), np.maximum(np.asarray(sd), 0.0).reshape(ny, nx)
+    return np.asarray(model.predict(pts)).reshape(ny, nx), None

@@ -321,3 +321,22 @@ def test_assembled_pseudo_input_factor_is_the_dense_cholesky():
     Ky = sf2 * np.exp(-sq_dist(A, A) / (2 * ell**2)) + (sn2 + gp.jitter * sf2) * np.eye(len(A))
     np.testing.assert_allclose(vm.L, np.linalg.cholesky(Ky), rtol=1e-8, atol=1e-10)
     np.testing.assert_array_equal(vm.X, A)
+
+
+def test_knowledge_grid_mean_alone_equals_the_pointwise_prediction_in_the_maps_layout():
+    from agents.brain.knowledge import knowledge_grid
+
+    X, y = _data(80)
+    gp = _fixed(np.log([0.5, 1.0, 1e-4]), X, y)
+    bounds = np.array([[0.0, 2.4], [-0.3, 2.0]])
+    mean, std = knowledge_grid(gp, bounds, 7, 5, std=False)
+    assert std is None and mean.shape == (5, 7)
+    full_mean, full_std = knowledge_grid(gp, bounds, 7, 5, std=True)
+    np.testing.assert_allclose(mean, full_mean, rtol=0, atol=1e-12)
+    # row j at y_j, column i at x_i
+    xs, ys = np.linspace(0.0, 2.4, 7), np.linspace(-0.3, 2.0, 5)
+    assert mean[3, 6] == pytest.approx(float(gp.predict(np.array([[xs[6], ys[3]]]))[0]), abs=1e-12)
+    _, sd = gp.predict(np.array([[xs[2], ys[4]]]), return_std=True)
+    assert full_std[4, 2] == pytest.approx(float(sd[0]), abs=1e-12)
+    prior_mean, prior_std = knowledge_grid(None, bounds, 3, 2, std=False)
+    assert (prior_mean == 0).all() and (prior_std == 1).all() and prior_std.shape == (2, 3)
