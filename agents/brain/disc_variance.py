@@ -176,8 +176,11 @@ def disc_variance(vm: VarianceModel, centre: np.ndarray, radius: float) -> DiscV
     a, b, coef = _exponents(degree)
 
     def psi(E: np.ndarray) -> np.ndarray:
-        out = _monomials(E, a, b, coef)
-        out *= np.exp(-0.5 * np.einsum("ij,ij->i", E, E))[:, None]
+        # rows whose weight underflows are zero (their powers could overflow: 0 · inf)
+        w = np.exp(-0.5 * np.einsum("ij,ij->i", E, E))
+        out = np.zeros((E.shape[0], a.size))
+        live = w > 0.0
+        out[live] = _monomials(E[live], a, b, coef) * w[live, None]
         return out
 
     V1 = solve_triangular(vm.L_data, psi(E_x), lower=True, check_finite=False, overwrite_b=True)

@@ -143,3 +143,15 @@ def test_the_acquisition_chooses_the_same_waypoint_with_and_without_it(seed, mon
     np.testing.assert_array_equal(fast.waypoint, direct.waypoint)
     assert fast.g == pytest.approx(direct.g, abs=1e-11)
     assert fast.dg == pytest.approx(direct.dg, abs=1e-11)
+
+
+def test_points_far_beyond_the_kernels_reach_contribute_zero_not_nan():
+    gp, _ = _model(0.5, 1e-4, n=60, m=0)
+    far = np.vstack([gp.X_, [[1e40, -1e40], [3e5, 2e5]]])  # e^{-|e|²/2} = 0; |e|^K = inf
+    gp2 = GaussianProcess(0.5, 1.3, 1e-4, min_points_for_mle=10**9, noise_var_bounds=(1e-9, 1))
+    vm2 = gp2.fit(far, _field(far)).with_pseudo_inputs(np.array([[4e40, 4e5]]))
+    dv = disc_variance(vm2, np.array([1.2, 1.2]), 0.05)
+    pts = _in_disc(np.array([1.2, 1.2]), 0.05, 50)
+    got = dv.variance_normalized(pts)
+    assert np.isfinite(got).all()
+    np.testing.assert_allclose(got, vm2.variance_normalized(pts), rtol=0, atol=1e-12)
