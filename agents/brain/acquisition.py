@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.brain.disc_variance import DiscVariance, disc_variance
-from agents.brain.gp import GaussianProcess, VarianceModel
+from agents.brain.gp import GaussianProcess, VarianceModel, ray_points
 from transport.geometry import Arena
 
 __all__ = [
@@ -188,8 +188,7 @@ def _ray_gain(
 
     Returns (points (n_rays, n_radii, 2), g (n_rays, n_radii)).
     """
-    k = np.arange(1, n_radii + 1) / n_radii
-    pts = position + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
+    pts = ray_points(position, dirs, lengths, n_radii)
     v0, v = vm.variance_on_rays(position, dirs, lengths, n_radii)
     s0, s = math.sqrt(v0), np.sqrt(v)
     # cumulative trapezoid with equal steps; mean over the path = integral / length

@@ -36,7 +36,7 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.special import gammaln
 
-from agents.brain.gp import VarianceModel
+from agents.brain.gp import VarianceModel, ray_points
 
 __all__ = ["ENTRY_TOL", "MAX_DEGREE", "DiscVariance", "disc_variance", "expansion_degree"]
 
@@ -149,8 +149,7 @@ class DiscVariance:
             raise ValueError("rays must start at the disc's centre")
         dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 2)
         lengths = np.asarray(lengths, dtype=np.float64)
-        k = np.arange(1, n_radii + 1) / n_radii
-        pts = position + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
+        pts = ray_points(position, dirs, lengths, n_radii)
         v = self.variance_normalized(np.vstack([position, pts.reshape(-1, 2)]))
         return float(v[0]), v[1:].reshape(dirs.shape[0], n_radii)
 

@@ -33,7 +33,7 @@ from scipy.linalg import cho_factor, cho_solve, solve_triangular
 from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
 
-__all__ = ["GaussianProcess", "VarianceModel", "sq_dist"]
+__all__ = ["GaussianProcess", "VarianceModel", "ray_points", "sq_dist"]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -47,6 +47,15 @@ def sq_dist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
         t *= t
         D += t
     return D
+
+
+def ray_points(
+    position: np.ndarray, dirs: np.ndarray, lengths: np.ndarray, n_radii: int
+) -> np.ndarray:
+    """The points at radii k·lengthⱼ/n_radii (k = 1..n_radii) along every unit direction
+    ``dirs[j]`` from ``position``, shape (n_rays, n_radii, 2)."""
+    k = np.arange(1, n_radii + 1) / n_radii
+    return position + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
 
 
 def _tril_weights(n: int) -> np.ndarray:
@@ -153,8 +162,7 @@ class VarianceModel:
             float(delta.max(initial=0.0)) * 2.0 * span > 200.0 * ell * ell
             or float(lengths.max(initial=0.0)) > 10.0 * ell
         ):
-            k = np.arange(1, n_radii + 1) / n_radii
-            pts = position + (lengths[:, None, None] * k[None, :, None]) * dirs[:, None, :]
+            pts = ray_points(position, dirs, lengths, n_radii)
             v = self.variance_normalized(np.vstack([position, pts.reshape(-1, 2)]))
             return float(v[0]), v[1:].reshape(n_rays, n_radii)
         r = delta[:, None] * np.arange(1, n_radii + 1)

@@ -61,8 +61,7 @@ def knowledge_grid(
 
     The grid spans ``bounds`` = [[x_lo, x_hi], [y_lo, y_hi]] with both ends included; the arrays
     have shape (ny, nx), row j at y_j. Without a model, mean 0 and std 1 (the prior, asked for
-    or not). The mean
-    alone of a 2-D ``GaussianProcess`` comes from the kernel's separability
+    or not). The mean alone of a 2-D ``GaussianProcess`` comes from the kernel's separability
     (``predict_mean_grid``: two small exponentials and a product instead of nx·ny·n), equal to
     ``predict`` to rounding; any other model is asked point by point.
     """
