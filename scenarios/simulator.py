@@ -140,6 +140,7 @@ class Simulator:
         self.snapshot_times = sorted({float(t) for t in snapshot_times if t >= 0.0})
         self.snapshot_grid = int(snapshot_grid)
         self.snapshots: dict[float, dict[int, KnowledgeReply]] = {}
+        self._truth_grids: dict[tuple[int, int], np.ndarray] = {}
 
     # -- the field ---------------------------------------------------------------------------
 
@@ -338,7 +339,15 @@ class Simulator:
         return None
 
     def mapping_rmse(self, reply: KnowledgeReply) -> float:
-        """RMSE of a robot's GP mean against the noise-free field on the reply's grid."""
-        ny, nx = reply.mean.shape
-        g = self.field.grid(nx, ny)
-        return float(np.sqrt(np.mean((np.asarray(reply.mean) - g.values) ** 2)))
+        """RMSE of a robot's GP mean against the noise-free field on the reply's grid.
+
+        The field on a grid is computed once per grid shape: every robot's map, and every
+        snapshot's, is scored against the same values (at 100 robots the end-of-mission scoring
+        was otherwise a seventh of a case-4 command's time).
+        """
+        shape = tuple(reply.mean.shape)
+        truth = self._truth_grids.get(shape)
+        if truth is None:
+            ny, nx = shape
+            truth = self._truth_grids[shape] = self.field.grid(nx, ny).values
+        return float(np.sqrt(np.mean((np.asarray(reply.mean) - truth) ** 2)))

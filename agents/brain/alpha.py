@@ -37,8 +37,9 @@ Rejected candidates stay reachable for their measurements (``docs/policies.md``,
 candidates and measurements"): ``rule="coverage"`` (α = lo + (hi - lo)·C^γ with the coverage
 C = 1 - mean σ²/σ_f² over a grid of the arena, the posterior variance reduction behind GP-UCB's
 information-gain bound; Srinivas et al. 2010), ``rule="const"`` with ``norm=True`` (one
-spread-normalised weight for every robot), ``tabu=False``, ``local_w=0``. C is logged by every
-rule.
+spread-normalised weight for every robot), ``tabu=False``, ``local_w=0``. C is computed, and
+logged, only by the rule that uses it (``coverage``): a 12² grid of posterior variances was a
+twentieth of a decision at 100 robots, for a number no other rule reads.
 
 Pure numpy/scipy: no I/O, no clock, deterministic.
 """
@@ -201,7 +202,8 @@ class AlphaChoice:
             spread-normalised (then the acquisition reports the number it used).
         target: the point h pulls towards (Eq. 10's x̄*): the hypothesis, or an explorer's local
             peak.
-        coverage: C of :func:`coverage`, in [0, 1].
+        coverage: C of :func:`coverage`, in [0, 1], under the ``coverage`` rule; None under
+            the others (which do not read it).
         role: 1.0 for the verifier (the robot nearest the hypothesis), 0.0 for an explorer.
         decoy: 1.0 when x̄* (Eq. 11) is refuted (an observation within ``decoy_radius_m``).
         d_sample_m: distance from x̄* to the nearest observation, metres.
@@ -211,7 +213,7 @@ class AlphaChoice:
 
     alpha: float | Callable[[float, float], float]
     target: np.ndarray
-    coverage: float
+    coverage: float | None
     role: float
     decoy: float
     d_sample_m: float
@@ -311,7 +313,7 @@ class AdaptiveAlpha:
         x_star = np.asarray(x_star, dtype=np.float64)
         position = np.asarray(position, dtype=np.float64)
         X = np.asarray(X, dtype=np.float64).reshape(-1, 2)
-        c = coverage(gp, arena, self.grid_size)
+        c = coverage(gp, arena, self.grid_size) if self.rule == "coverage" else None
         d_sample = nearest_distance(X, x_star)
         is_decoy = self.decoy and d_sample <= self.decoy_radius_m
         hypothesis: np.ndarray | None = x_star
@@ -330,7 +332,7 @@ class AdaptiveAlpha:
             value = 0.0  # every hypothesis refuted: knowledge gain only
         elif self.rule == "role":
             value = self.hi if verifier else self.lo
-        elif self.rule == "coverage":
+        elif c is not None:  # the coverage rule
             value = self.lo + (self.hi - self.lo) * c**self.gamma
         else:
             value = self.hi

@@ -294,8 +294,9 @@ class BayesSwarmPolicy:
             "dg": res.dg,
         }
         if choice is not None:
+            if choice.coverage is not None:
+                info["C"] = choice.coverage
             info.update(
-                C=choice.coverage,
                 role=choice.role,
                 decoy=choice.decoy,
                 d_sample_m=choice.d_sample_m,

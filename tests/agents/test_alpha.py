@@ -224,12 +224,16 @@ def _state(X, y, position, k=3, peers=()):
 def test_decision_info_logs_alpha_coverage_and_spreads() -> None:
     X = _path(40)
     y = np.exp(-((X - [1.9, 2.3]) ** 2).sum(1) / 3.0)
-    for alpha in ("auto", 0.3):
-        d = BayesSwarmPolicy(ARENA, MOTION, alpha=alpha).decide(_state(X, y, X[-1]))
-        keys = ("alpha", "dh", "dg") + (("C", "role", "decoy") if alpha == "auto" else ())
+    for alpha, rule in (("auto", "coverage"), ("auto", "role"), (0.3, None)):
+        params = {} if rule is None else {"auto_rule": rule}
+        d = BayesSwarmPolicy(ARENA, MOTION, alpha=alpha, **params).decide(_state(X, y, X[-1]))
+        keys = ("alpha", "dh", "dg") + (("role", "decoy") if alpha == "auto" else ())
+        keys += ("C",) if rule == "coverage" else ()
         for key in keys:
             assert isinstance(d.info[key], float) and math.isfinite(d.info[key]), key
         assert 0.0 <= d.info["alpha"] <= 1.0 and d.info["dh"] > 0.0 and d.info["dg"] > 0.0
+        # the coverage is computed by the rule that reads it only
+        assert ("C" in d.info) == (rule == "coverage")
     assert d.info["alpha"] == 0.3
 
 
