@@ -392,41 +392,54 @@ class Robot:
             return limit
         return min(limit, max(FIELD_WALL_FLOOR_S, limit / wall.speed))
 
-    def _decoded(self, env) -> Plan | DecodeError:
-        """The Plan in a radio frame, decoded once per process: every robot of the process
-        receives the same frame, and decoding is pure (a message is immutable)."""
-        cache = self.bus.local.setdefault(("plan-cache", self.cfg.run), OrderedDict())
-        key = (env.sender, env.seq)
-        plan = cache.get(key)
-        if plan is None:
-            plan = self.codec.decode(env.payload, Plan)
-            cache[key] = plan
-            if len(cache) > PLAN_CACHE:
-                cache.popitem(last=False)
-        return plan
+    def _plan_cache(self) -> OrderedDict:
+        """The process's decoded Plans by ``(sender, seq)``: every robot of the process receives
+        the same frames, and decoding is pure (a message is immutable)."""
+        return self.bus.local.setdefault(("plan-cache", self.cfg.run), OrderedDict())
+
+    def _decode_plan(self, env, cache: OrderedDict) -> tuple:
+        """Decode a radio frame into the cache: ``(plan, (sender, seq), (t, x, y))``, or
+        ``()`` if it is not a Plan."""
+        plan = self.codec.decode(env.payload, Plan)
+        entry = (
+            ()
+            if isinstance(plan, DecodeError)
+            else (plan, (plan.sender, plan.seq), (plan.t, *plan.position))
+        )
+        cache[(env.sender, env.seq)] = entry
+        if len(cache) > PLAN_CACHE:
+            cache.popitem(last=False)
+        return entry
 
     def _drain(self) -> None:
         """Take radio messages released by the clock, apply faults, merge what is delivered.
 
         The fault model judges the batch at once (:meth:`FaultInjector.judge_many`: the
         verdicts one by one would give): a robot of a 1000-robot swarm takes ~1000 Plans a
-        round, most of them from robots out of range."""
+        round, most of them from robots out of range, so the per-frame work is a cache lookup
+        and the rest is done on arrays."""
         cfg = self.cfg
         s = self.stats
-        plans: list[Plan] = []
+        me = cfg.robot
+        cache = self._plan_cache()
+        entries: list[tuple[Plan, tuple[int, int], tuple[float, float, float]]] = []
         sizes: list[int] = []
-        for env in self.p.take(RADIO):
-            s.received += 1
-            if env.sender == cfg.robot:
+        envs = self.p.take(RADIO)
+        s.received += len(envs)
+        for env in envs:
+            sender = env.sender
+            if sender == me:
                 continue
-            plan = self._decoded(env)
-            if isinstance(plan, DecodeError) or plan.sender != env.sender:
+            entry = cache.get((sender, env.seq))
+            if entry is None:
+                entry = self._decode_plan(env, cache)
+            if not entry or entry[1][0] != sender:
                 s.malformed += 1
                 continue
-            plans.append(plan)
+            entries.append(entry)
             sizes.append(len(env.payload))
-        if plans:
-            self._judge(plans, sizes)
+        if entries:
+            self._judge(entries, sizes)
         now = self.p.now()
         # Merge in the fixed order (delivery time, sender, sequence number).
         self._pending.sort(key=lambda e: (e[0], e[1], e[2]))
@@ -443,8 +456,8 @@ class Robot:
             old = self._peers.get(sender)
             if old is None or seq > old.seq:
                 self._peers[sender] = _PeerPlan(
-                    np.asarray(plan.position, dtype=float),
-                    np.asarray(plan.waypoint, dtype=float),
+                    np.array((x0, y0), dtype=float),
+                    np.array((x1, y1), dtype=float),
                     plan.t + dist / cfg.motion.speed_mps,
                     seq,
                 )
@@ -457,13 +470,16 @@ class Robot:
         ]:
             del self._peers[pid]
 
-    def _judge(self, plans: list[Plan], sizes: list[int]) -> None:
+    def _judge(
+        self,
+        entries: list[tuple[Plan, tuple[int, int], tuple[float, float, float]]],
+        sizes: list[int],
+    ) -> None:
         """Judge received Plans with the fault model, log them, queue the delivered ones."""
-        cfg, s, k = self.cfg, self.stats, len(plans)
-        senders = np.fromiter((p.sender for p in plans), dtype=np.int64, count=k)
-        seqs = np.fromiter((p.seq for p in plans), dtype=np.int64, count=k)
-        ts = np.fromiter((p.t for p in plans), dtype=np.float64, count=k)
-        where = np.array([p.position for p in plans], dtype=np.float64).reshape(k, 2)
+        cfg, s, k = self.cfg, self.stats, len(entries)
+        ids = np.array([e[1] for e in entries], dtype=np.int64).reshape(k, 2)
+        head = np.array([e[2] for e in entries], dtype=np.float64).reshape(k, 3)
+        senders, seqs, ts, where = ids[:, 0], ids[:, 1], head[:, 0], head[:, 1:]
         here = self.track.positions_at(ts, before=cfg.start)
         cause, deliver_t = self.faults.judge_many(senders, seqs, ts, where, here)
         ok = cause == 0
@@ -480,8 +496,8 @@ class Robot:
             name = CAUSES[int(codes[j]) - 1]
             s.dropped[name] = s.dropped.get(name, 0) + int(counts[j])
         for i in np.flatnonzero(ok).tolist():
-            plan = plans[i]
-            self._pending.append((float(deliver_t[i]), plan.sender, plan.seq, plan))
+            plan, (sender, seq), _ = entries[i]
+            self._pending.append((float(deliver_t[i]), sender, seq, plan))
 
     def _decide(self, k: int, horizon: float) -> np.ndarray:
         X, y, own = self._data()

@@ -210,12 +210,17 @@ def test_bad_data_and_unfitted_use():
         gp.append(np.zeros((1, 2)), np.zeros(1))
 
 
-def test_cholesky_helper_is_lower():
-    # sanity: scipy cho_factor(lower=True) leaves garbage above the diagonal; we zero it
+def test_cholesky_factors_are_lower_row_major_and_the_dense_factor():
+    # every factor the model keeps is exactly zero above the diagonal, C-ordered (the layout the
+    # solves round in), and LAPACK's factor bit for bit: the data's, and the pseudo-inputs' block
     X, y = _data(20)
     gp = _fixed(np.log([0.5, 1.0, 1e-4]), X, y)
-    assert np.allclose(np.triu(gp.L_, 1), 0.0)
-    assert cho_factor is not None
+    ell, sf2, sn2 = np.exp(gp.theta_)
+    Ky = sf2 * np.exp(-0.5 * sq_dist(X, X) / ell**2) + (sn2 + gp.jitter * sf2) * np.eye(len(X))
+    vm = gp.with_pseudo_inputs(np.random.default_rng(1).uniform(0, 1, (7, 2)))
+    for L in (gp.L_, vm.L22):
+        assert L.flags.c_contiguous and not np.triu(L, 1).any()
+    np.testing.assert_array_equal(gp.L_, np.tril(cho_factor(Ky, lower=True)[0]))
 
 
 # ---------------------------------------------------------------- the bounded-cost refit
