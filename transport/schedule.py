@@ -406,18 +406,26 @@ class Schedule:
 
     def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
         cut: dict[str, dict[int, int]] = {}
+        subs = s.subs
+        # per stream: its latency and the last send key a frame may have to be in the cut
+        bounds: dict[str, tuple[float, Key]] = {}
         for q, qs in self.p.items():
             for stream, (ks, counts) in qs.history.items():
-                if s.subs is not None and stream not in s.subs and q != pid:
+                if subs is not None and stream not in subs and q != pid:
                     continue
-                lat = self._lat(stream)
-                if q == pid or lat == 0:
+                lb = bounds.get(stream)
+                if lb is None:
+                    lat = self._lat(stream)
+                    lb = bounds[stream] = (lat, (key[0] - lat, math.inf, math.inf))
+                if q == pid or lb[0] == 0:
                     # Without latency: everything sent before this release, in the order the
                     # releases happened (a participant woken by a frame comes after its sender
                     # even at a smaller key). Safety guarantees nobody is still owing it one.
                     n = qs.sent.get(stream, 0)
+                elif ks and ks[-1] <= lb[1]:  # all of it old enough (bisect would give len)
+                    n = counts[-1]
                 else:
-                    i = bisect.bisect_right(ks, (key[0] - lat, math.inf, math.inf))
+                    i = bisect.bisect_right(ks, lb[1])
                     n = counts[i - 1] if i else 0
                 if n:
                     cut.setdefault(stream, {})[q] = n
