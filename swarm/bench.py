@@ -37,6 +37,10 @@ def bench_decision(repeats: int = 30) -> dict[str, Any]:
     out["peers99_budget_cpu_ms_p50"] = capped["cpu_p50_ms"]
     out["peers99_pseudo_inputs"] = [every["pseudo_inputs_p50"], capped["pseudo_inputs_p50"]]
     out["pseudo_auto"] = list(PSEUDO_AUTO)
+    # the policy's default decision (adaptive α): the series above keeps α = 0.1
+    auto = _bench(n=400, peers=4, repeats=repeats, baseline_repeats=0, alpha="auto")
+    for key in ("p50_ms", "p95_ms", "cpu_p50_ms", "cpu_p95_ms"):
+        out[f"alpha_auto_{key}"] = auto[key]
     return out
 
 

@@ -73,6 +73,7 @@ def bench_decision(
     baseline_repeats: int = 10,
     refit_every: int | None = None,
     pseudo_max: int | str | None = "auto",
+    alpha: float | str = 0.1,
 ) -> dict:
     """Time full steady-state decisions with one BLAS thread.
 
@@ -85,6 +86,9 @@ def bench_decision(
         refit_every: override the policy's refit interval (1 = fit every decision).
         pseudo_max: the policy's cap on peers' pseudo-inputs (None: all; "auto": the policy's
             default for a swarm of ``peers + 1``).
+        alpha: the policy's α: 0.1 (the fixed α the bench's series was started with) or
+            ``"auto"`` (the policy's default, which adds the adaptive α's work: the decoy check,
+            and an explorer's ascent of μ to the peak of its basin).
 
     Returns:
         ``n, peers, repeats, p50_ms, p95_ms`` (wall, all decisions); ``refit_ms_p50``,
@@ -111,7 +115,7 @@ def bench_decision(
     policy = BayesSwarmPolicy(
         arena,
         motion,
-        alpha=0.1,
+        alpha=alpha,
         n_max=n,
         seed=seed,
         n_robots=n_walkers,

@@ -182,6 +182,9 @@ def test_bench_smoke():
     for key in ("refit_ms_p50", "plain_ms_p50", "refit_over_plain", "cpu_p50_ms"):
         assert key in out
     assert out["n"] == 100 and out["p50_ms"] > 0
+    # the policy's default decision (adaptive α) is timed the same way, without the baseline
+    auto = bench_decision(n=100, peers=2, repeats=3, baseline_repeats=0, alpha="auto")
+    assert auto["p50_ms"] > 0 and "baseline_p50_ms" not in auto
 
 
 def test_pseudo_input_budget_by_default_from_the_auto_swarm_size():
