@@ -28,6 +28,7 @@ from swarm.view.session import replay  # noqa: E402
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                  "--ignore-gpu-blocklist"]  # fmt: skip
 LOAD_LIMIT_S = 150.0  # a hang guard: the software rasteriser on a loaded 2-core box is slow
+SHOT_TIMEOUT_MS = 120_000  # one screenshot, same reason (Playwright's default is 30 s)
 
 
 def _free_port() -> int:
@@ -59,11 +60,13 @@ def screenshot(url: str, out: Path, *, min_pixels: int = 40, robots: int = 5) ->
         shown: list[int] = []
         while time.monotonic() < deadline:
             time.sleep(3.0)
-            png = page.screenshot()
+            # software rendering of the viewer on a loaded 2-core box: a screenshot has taken
+            # over Playwright's default 30 s while the rest of the suite ran beside it
+            png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
             shown = [robot_pixels(png, i) for i in range(robots)]
             if sum(c >= min_pixels for c in shown) >= robots - 1:
                 time.sleep(2.0)  # let the last frame settle before keeping it
-                png = page.screenshot()
+                png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
                 break
         out.write_bytes(png)
         browser.close()
