@@ -82,6 +82,10 @@ ROBOT_PUBLISHES = (RADIO, LEG)
 MIN_LEG_M = 1e-6  # a shorter leg is a stay: the robot holds position for one sample period
 
 
+_PlanEntry = tuple[Plan, tuple[int, int], tuple[float, float, float]]
+"""A decoded Plan in the process's cache, with its header: ``(plan, (sender, seq), (t, x, y))``."""
+
+
 @dataclass
 class _PeerPlan:
     start: np.ndarray
@@ -397,7 +401,7 @@ class Robot:
         the same frames, and decoding is pure (a message is immutable)."""
         return self.bus.local.setdefault(("plan-cache", self.cfg.run), OrderedDict())
 
-    def _decode_plan(self, env, cache: OrderedDict) -> tuple:
+    def _decode_plan(self, env, cache: OrderedDict) -> _PlanEntry | tuple[()]:
         """Decode a radio frame into the cache: ``(plan, (sender, seq), (t, x, y))``, or
         ``()`` if it is not a Plan."""
         plan = self.codec.decode(env.payload, Plan)
@@ -422,7 +426,7 @@ class Robot:
         s = self.stats
         me = cfg.robot
         cache = self._plan_cache()
-        entries: list[tuple[Plan, tuple[int, int], tuple[float, float, float]]] = []
+        entries: list[_PlanEntry] = []
         sizes: list[int] = []
         envs = self.p.take(RADIO)
         s.received += len(envs)
@@ -472,7 +476,7 @@ class Robot:
 
     def _judge(
         self,
-        entries: list[tuple[Plan, tuple[int, int], tuple[float, float, float]]],
+        entries: list[_PlanEntry],
         sizes: list[int],
     ) -> None:
         """Judge received Plans with the fault model, log them, queue the delivered ones."""

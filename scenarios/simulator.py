@@ -342,8 +342,8 @@ class Simulator:
         """RMSE of a robot's GP mean against the noise-free field on the reply's grid.
 
         The field on a grid is computed once per grid shape: every robot's map, and every
-        snapshot's, is scored against the same values (at 100 robots the end-of-mission scoring
-        was otherwise a seventh of a case-4 command's time).
+        snapshot's, is scored against the same values (one field evaluation per shape instead
+        of one per robot and snapshot).
         """
         shape = tuple(reply.mean.shape)
         truth = self._truth_grids.get(shape)

@@ -38,8 +38,8 @@ candidates and measurements"): ``rule="coverage"`` (α = lo + (hi - lo)·C^γ wi
 C = 1 - mean σ²/σ_f² over a grid of the arena, the posterior variance reduction behind GP-UCB's
 information-gain bound; Srinivas et al. 2010), ``rule="const"`` with ``norm=True`` (one
 spread-normalised weight for every robot), ``tabu=False``, ``local_w=0``. C is computed, and
-logged, only by the rule that uses it (``coverage``): a 12² grid of posterior variances was a
-twentieth of a decision at 100 robots, for a number no other rule reads.
+logged, only by the rule that uses it (``coverage``): a 12² grid of posterior variances against
+400 points costs ~1.4 ms a decision, for a number no other rule reads.
 
 Pure numpy/scipy: no I/O, no clock, deterministic.
 """

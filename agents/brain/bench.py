@@ -91,7 +91,7 @@ def bench_decision(
             and an explorer's ascent of μ to the peak of its basin).
 
     Returns:
-        ``n, peers, repeats, p50_ms, p95_ms`` (wall, all decisions); ``refit_ms_p50``,
+        ``n, peers, repeats, alpha, p50_ms, p95_ms`` (wall, all decisions); ``refit_ms_p50``,
         ``refit_ms_p95`` (decisions that refit the hyperparameters), ``plain_ms_p50``,
         ``plain_ms_p95`` (the others), ``refit_over_plain`` (ratio of their medians); the same
         in process CPU time (``cpu_*``: robust to a shared machine, where wall time includes
@@ -172,6 +172,7 @@ def bench_decision(
         "peers": peers,
         "repeats": repeats,
         "refit_every": policy.refit_every,
+        "alpha": policy.alpha,
         "p50_ms": p50,
         "p95_ms": p95,
         "fit_ms_p50": float(np.median(fit_ms)),

@@ -184,6 +184,7 @@ def test_bench_smoke():
     assert out["n"] == 100 and out["p50_ms"] > 0
     # the policy's default decision (adaptive α) is timed the same way, without the baseline
     auto = bench_decision(n=100, peers=2, repeats=3, baseline_repeats=0, alpha="auto")
+    assert out["alpha"] == 0.1 and auto["alpha"] == "auto"
     assert auto["p50_ms"] > 0 and "baseline_p50_ms" not in auto
 
 
