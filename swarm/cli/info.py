@@ -45,6 +45,13 @@ def add_parsers(sub: Any) -> None:
     )
     bench.add_argument("--json", action="store_true", help="(always JSON; accepted for clarity)")
     bench.add_argument("--repeats", type=POSITIVE_INT, default=30)
+    bench.add_argument(
+        "--passes",
+        type=POSITIVE_INT,
+        default=1,
+        help="scale: run everything this many times, one pass after the other; timings are "
+        "medians with every pass listed (default 1)",
+    )
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -210,7 +217,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "scale":
         from swarm.bench_scale import bench_scale
 
-        print(json.dumps(bench_scale(args.robots)))
+        print(json.dumps(bench_scale(args.robots, passes=args.passes)))
         return 0
     from swarm.bench import run_bench
 
