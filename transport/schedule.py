@@ -46,6 +46,13 @@ class _State:
 
 @dataclass(frozen=True, slots=True)
 class Release:
+    """Run ``pid`` (on ``host``) from virtual time ``t`` as its step ``step``.
+
+    ``cut``: per stream and sender, how many of the sender's frames the participant is owed in
+    all, for the senders with frames it was not given by an earlier release (the others are
+    left out); ``dead``: the participants it knows dead by then.
+    """
+
     pid: int
     host: str
     t: float
@@ -405,10 +412,16 @@ class Schedule:
         return (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0])
 
     def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
+        """What ``pid`` is owed at ``key`` beyond what its earlier releases gave it: per stream,
+        the senders whose owed frame count grew since then, with that count. Senders with
+        nothing new are left out: a release lists what changed, not every sender (at 1000
+        robots a full cut named 1000 senders per stream in every release, and every gate
+        walked them all)."""
         cut: dict[str, dict[int, int]] = {}
         subs = s.subs
-        # per stream: its latency and the last send key a frame may have to be in the cut
-        bounds: dict[str, tuple[float, Key]] = {}
+        # per stream: its latency, the last send key a frame may have to be in the cut, and
+        # what pid was given of each sender so far
+        bounds: dict[str, tuple[float, Key, dict[int, int]]] = {}
         for q, qs in self.p.items():
             for stream, (ks, counts) in qs.history.items():
                 if subs is not None and stream not in subs and q != pid:
@@ -416,7 +429,8 @@ class Schedule:
                 lb = bounds.get(stream)
                 if lb is None:
                     lat = self._lat(stream)
-                    lb = bounds[stream] = (lat, (key[0] - lat, math.inf, math.inf))
+                    got = s.delivered.get(stream, {})
+                    lb = bounds[stream] = (lat, (key[0] - lat, math.inf, math.inf), got)
                 if q == pid or lb[0] == 0:
                     # Without latency: everything sent before this release, in the order the
                     # releases happened (a participant woken by a frame comes after its sender
@@ -427,7 +441,7 @@ class Schedule:
                 else:
                     i = bisect.bisect_right(ks, lb[1])
                     n = counts[i - 1] if i else 0
-                if n:
+                if n > lb[2].get(q, 0):
                     cut.setdefault(stream, {})[q] = n
         return cut
 

@@ -9,8 +9,9 @@ Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
 - ``rep/<host>``  host -> coordinator: ``{h, r: [[pid, step, wake, wake_on, sent, done, prio]]}``
   sent whenever a participant blocks or finishes (and again on ``sync``). A host id is
   ``<identity>/<uuid>`` (two key chunks), the identity being the host's role.
-- ``ctl/<host>``  coordinator -> host: release ``{pid, t, step, cut}``, ``cut`` being the
-  global sent counts ``{stream: {sender: n}}``.
+- ``ctl/<host>``  coordinator -> host: release ``{pid, t, step, cut, dead}``, ``cut`` being
+  ``{stream: {sender: n}}``: the participant is owed the sender's first ``n`` frames, listed
+  for the senders with frames its earlier releases did not give it.
 - ``ctl/all``     coordinator -> every host: ``{sync: 1}`` (repeat your reports).
 - ``end``         coordinator -> every host: ``{t, reason}``.
 - ``coord``       the coordinator's liveliness token (its loss ends the mission for hosts).

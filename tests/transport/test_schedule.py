@@ -162,3 +162,45 @@ def test_indexed_schedule_makes_the_plain_definitions_releases(block):
         ends.add(plain[-1])
         assert any(len(r) == 5 for r in plain)
     assert ends & {"finished", "stalled"}
+
+
+class FullCut(Schedule):
+    """Checks every release's cut against the full cut computed from the definition: per
+    stream the participant reads (and its own), every sender's frames sent before the release
+    (latency 0) or at a time ``<= t - L``, counted from the sender's history."""
+
+    def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
+        delta = super()._cut(pid, s, key)
+        full: dict[str, dict[int, int]] = {}
+        for q, qs in self.p.items():
+            for stream, (ks, counts) in qs.history.items():
+                if s.subs is not None and stream not in s.subs and q != pid:
+                    continue
+                lat = self._lat(stream)
+                if q == pid or lat == 0:
+                    n = qs.sent.get(stream, 0)
+                else:
+                    n = max((c for k, c in zip(ks, counts, strict=True) if k[0] <= key[0] - lat),
+                            default=0)  # fmt: skip
+                if n:
+                    full.setdefault(stream, {})[q] = n
+        given = {st: dict(per) for st, per in s.delivered.items()}
+        for stream, per in full.items():
+            for q, n in per.items():
+                before = given.get(stream, {}).get(q, 0)
+                assert n >= before, (pid, stream, q, n, before)  # never takes back a frame
+                # listed exactly when it grew, with the full count
+                assert delta.get(stream, {}).get(q) == (n if n > before else None)
+        assert all(q in full.get(st, {}) for st, per in delta.items() for q in per)
+        type(self).checked += 1
+        return delta
+
+
+@pytest.mark.parametrize("block", range(3))
+def test_a_release_lists_exactly_the_senders_whose_owed_count_grew(block):
+    checked = 0
+    for seed in range(block * 60, block * 60 + 60):
+        FullCut.checked = 0
+        assert _drive(FullCut, seed) == _drive(Schedule, seed)
+        checked += FullCut.checked
+    assert checked > 500
