@@ -129,7 +129,10 @@ def open_recording(
         view.record = record
     server = None
     if serve and not native:
-        server = rr.GrpcServerSink("127.0.0.1", grpc_port)
+        # rerun-sdk 0.47 renamed GrpcServerSink to RelayServerSink (the old name warns, and
+        # is to go); 0.46 has only the old one.
+        sink_cls = getattr(rr, "RelayServerSink", None) or rr.GrpcServerSink
+        server = sink_cls("127.0.0.1", grpc_port)
         sinks.append(server)
     if sinks:
         rec.set_sinks(*sinks, default_blueprint=blueprint)
