@@ -63,6 +63,11 @@ def run_measured(args: Sequence[str], timeout_s: float = 7200.0) -> dict[str, An
     return result
 
 
+def _scenario(n: int) -> str:
+    """The scenario the bench runs at ``n`` robots."""
+    return "case4" if n <= 200 else "large"
+
+
 def _outcome(result: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in result.items() if k not in VARYING and not k.startswith("_")}
 
@@ -95,8 +100,7 @@ def bench_scale(
     for _ in range(passes):
         one_pass: dict[str, Any] = {}
         for n in robots:
-            scenario = "case4" if n <= 200 else "large"
-            one_pass[n] = run_measured([scenario, "--robots", str(n), "--seed", str(seed)])
+            one_pass[n] = run_measured([_scenario(n), "--robots", str(n), "--seed", str(seed)])
         if parallel_robots in robots:
             common = ["case4", "--robots", str(parallel_robots), "--seed", str(seed)]
             common += ["--fault", "latency=0.1"]
@@ -133,8 +137,7 @@ def summarize(
 
     first = runs[0]
     for n in robots:
-        scenario = "case4" if n <= 200 else "large"
-        tag = f"{scenario}_{n}_robots"
+        tag = f"{_scenario(n)}_{n}_robots"
         r = first[n]
         timed(f"{tag}_wall_s", [p[n]["_wall_s"] for p in runs])
         out[f"{tag}_completion_s"] = r["completion_time_s"]

@@ -414,9 +414,8 @@ class Schedule:
     def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
         """What ``pid`` is owed at ``key`` beyond what its earlier releases gave it: per stream,
         the senders whose owed frame count grew since then, with that count. Senders with
-        nothing new are left out: a release lists what changed, not every sender (at 1000
-        robots a full cut named 1000 senders per stream in every release, and every gate
-        walked them all)."""
+        nothing new are left out: a release lists what changed, not every sender (case 4 at
+        100 robots: half the entries; the simulator's releases ~1 % of them)."""
         cut: dict[str, dict[int, int]] = {}
         subs = s.subs
         # per stream: its latency, the last send key a frame may have to be in the cut, and

@@ -61,6 +61,21 @@ def test_passes_must_be_positive():
         bench_scale([2], passes=0)
 
 
+def test_a_pass_with_another_result_fails_the_bench(monkeypatch):
+    calls = []
+
+    def fake(args, timeout_s=7200.0):
+        calls.append(args)
+        r = _run(10.0)
+        r["completion_time_s"] += (len(calls) - 1) // 3  # the second pass's missions end later
+        return r
+
+    monkeypatch.setattr("swarm.bench_scale.run_measured", fake)
+    with pytest.raises(AssertionError, match="second pass gave a different result"):
+        bench_scale([2], passes=2, parallel_robots=2)
+    assert len(calls) == 6  # both passes ran: the size, then --processes 1 and 2
+
+
 @pytest.mark.slow
 def test_bench_scale_runs_real_missions_in_two_passes_and_asserts_they_agree():
     out = bench_scale([2], seed=0, passes=2, parallel_robots=2)
