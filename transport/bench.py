@@ -109,6 +109,8 @@ def bench_virtual_clock(
             "run_wall_s": stats["run_wall_s"],
             "wall_s": stats["wall_s"],
             "reason": stats["reason"],
+            "batches": stats["batches"],
+            "batched": stats["batched"],
         }
 
     return asyncio.run(main())

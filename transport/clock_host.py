@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import heapq
 import logging
+import math
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import msgpack
@@ -51,6 +53,21 @@ class _Gate:
     cut: dict
     timer: asyncio.TimerHandle
     t0: float
+
+
+@dataclass(slots=True)
+class _Batch:
+    """A grant being used: this host releases its own participants until a rule stops it."""
+
+    g: int
+    bound: tuple  # (time, priority, pid): release only below it
+    wakes: frozenset[str]  # a send on one of these streams ends the batch
+    dead: tuple[int, ...]
+    current: int  # the participant running now
+    step: int  # its released step
+    before: dict[str, int]  # its sent counts when released
+    entries: list[list] = field(default_factory=list)  # [pid, t, step] per release
+    rows: list[list] = field(default_factory=list)  # the report row of each
 
 
 class ClockHost:
@@ -123,6 +140,16 @@ class ClockHost:
         self._gates_since_forget = 0
         self._refetch: asyncio.Task | None = None
         self._announce: asyncio.Task | None = None
+        # Grants (``transport.vclock``): the batch running, the last one answered (repeated
+        # if its grant comes again), the participants the coordinator knows this host has,
+        # the sent counts of others' senders as granted, own blocked participants by key
+        # (``(wake, priority, pid, step)``, stale entries skipped), those with a horizon.
+        self._batch: _Batch | None = None
+        self._answered: tuple[int, dict] | None = None
+        self._own: frozenset[int] | None = None
+        self._counts: dict[str, dict[int, int]] = {}
+        self._queue: list[tuple[float, int, int, int]] = []
+        self._horizons: set[int] = set()
         self._closed = False
         self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
         bus.local.setdefault(("vclock-hosts", self.run), {})[self.id] = self
@@ -228,6 +255,9 @@ class ClockHost:
     def _publish_report(self, ps: list[Participant], *, gone: bool = False) -> None:
         if self._closed or not ps:
             return
+        batch = self._batch
+        if batch is not None and not (len(ps) == 1 and ps[0].pid == batch.current):
+            return  # mid-batch only the participant running reports (no repeats, no sync)
         rows = [
             [
                 p.pid, p.step, p.wake, list(p.wake_on), dict(p.sent), p.state == "done",
@@ -236,11 +266,130 @@ class ClockHost:
             ]
             for p in ps
         ]  # fmt: skip
+        for p in ps:
+            self._file(p)
+        if batch is not None:
+            p = ps[0]
+            if p.step >= batch.step or p.state == "done" or gone:
+                batch.rows.append(rows[0])
+                self._batch_next(batch, p, gone)
+            return
         coord = self.bus.local.get(("vclock-coord", self.run))
         if coord is not None:  # same process: skip Zenoh, keep the message order
             asyncio.get_running_loop().call_soon(coord._on_rows, self.id, rows)
         else:
             self._rep.put(msgpack.packb({"h": self.id, "r": rows}))
+
+    # -- grants -----------------------------------------------------------------------------
+
+    def _file(self, p: Participant) -> None:
+        """Note ``p``'s report for grants: its key if blocked, whether it has a horizon."""
+        if p.horizon is not None and p.state != "done":
+            self._horizons.add(p.pid)
+        else:
+            self._horizons.discard(p.pid)
+        if self._own is not None and p.state == "blocked" and not p.wake_on:
+            heapq.heappush(self._queue, (p.wake, p.priority, p.pid, p.step))
+            if len(self._queue) > 4 * len(self.participants) + 64:
+                self._requeue()
+
+    def _requeue(self) -> None:
+        self._queue = [
+            (p.wake, p.priority, p.pid, p.step)
+            for p in self.participants.values()
+            if p.state == "blocked" and not p.wake_on
+        ]
+        heapq.heapify(self._queue)
+
+    def _on_grant(self, msg: dict) -> None:
+        g = int(msg["g"])
+        if self._answered is not None and g <= self._answered[0]:
+            if g == self._answered[0]:  # our answer may have been lost: repeat it
+                self._send_batch(self._answered[1])
+            return
+        if self._batch is not None:
+            return  # a repeat of the grant being used
+        p = self.participants.get(msg["pid"])
+        step = msg["step"]
+        if p is None or step <= p.step or p.state != "blocked":
+            log.warning("clock host: grant for participant %s it cannot run", msg["pid"])
+            return
+        if "own" in msg:
+            self._own = frozenset(int(q) for q in msg["own"])
+            self._requeue()
+        for stream, per in msg["tot"].items():
+            counts = self._counts.setdefault(stream, {})
+            for sender, n in per.items():
+                if n > counts.get(sender, 0):
+                    counts[sender] = n
+        dead = tuple(msg.get("dead", ()))
+        self._batch = _Batch(
+            g, tuple(msg["bound"]), frozenset(msg["wakes"]), dead, p.pid, step, dict(p.sent)
+        )
+        self._batch.entries.append([p.pid, float(msg["t"]), step])
+        self._open_gate(p, step, float(msg["t"]), msg["cut"], dead)
+
+    def _batch_next(self, b: _Batch, p: Participant, gone: bool) -> None:
+        """After a batch release answered: release the next own participant, or report all."""
+        stop = (
+            gone
+            or bool(self._horizons)
+            or (p.state != "done" and bool(p.wake_on))
+            or any(p.sent.get(s, 0) > b.before.get(s, 0) for s in b.wakes)
+        )
+        q = None if stop else self._next_own(b)
+        if q is None or (q.wake, q.priority, q.pid) >= b.bound or q.wake == math.inf:
+            self._batch = None
+            msg = {"h": self.id, "r": b.rows, "b": [b.g, b.entries]}
+            self._answered = (b.g, msg)
+            self._send_batch(msg)
+            return
+        own = self._own or frozenset()
+        cut: dict[str, dict[int, int]] = {}
+        for stream in q.streams:  # every frame sent so far
+            per: dict[int, int] = {}
+            for sender, n in self._counts.get(stream, {}).items():
+                if n > q.delivered.get((stream, sender), 0):
+                    per[sender] = n
+            for o in own:
+                local = self.participants.get(o)
+                n = 0 if local is None else local.sent.get(stream, 0)
+                if o != q.pid and n > q.delivered.get((stream, o), 0):
+                    per[o] = n
+            if per:
+                cut[stream] = per
+        step = q.step + 1
+        b.current, b.step, b.before = q.pid, step, dict(q.sent)
+        b.entries.append([q.pid, q.wake, step])
+        self._open_gate(q, step, q.wake, cut, b.dead)
+
+    def _next_own(self, b: _Batch) -> Participant | None:
+        """The own blocked participant with the least key (that the coordinator would run)."""
+        own = self._own or frozenset()
+        queue = self._queue
+        while queue:
+            wake, _prio, pid, step = queue[0]
+            q = self.participants.get(pid)
+            if (
+                q is not None
+                and q.state == "blocked"
+                and q.step == step
+                and q.wake == wake
+                and not q.wake_on
+                and pid in own
+                and pid not in b.dead
+                and pid not in self._gates
+            ):
+                return q
+            heapq.heappop(queue)
+        return None
+
+    def _send_batch(self, msg: dict) -> None:
+        coord = self.bus.local.get(("vclock-coord", self.run))
+        if coord is not None:  # same process
+            asyncio.get_running_loop().call_soon(coord._on_batch, self.id, msg["b"], msg["r"])
+        else:
+            self._rep.put(msgpack.packb(msg))
 
     def _on_ctl(self, key: str, data: bytes) -> None:
         try:
@@ -258,6 +407,9 @@ class ClockHost:
                 [p for p in self.participants.values() if p.state in ("blocked", "done")]
             )
             return
+        if "g" in msg:
+            self._on_grant(msg)
+            return
         p = self.participants.get(msg["pid"])
         if p is None:
             return
@@ -269,14 +421,17 @@ class ClockHost:
         if p.state != "blocked":
             log.warning("clock host: release of participant %d while %s", p.pid, p.state)
             return
-        cut = msg["cut"]
+        self._open_gate(p, step, float(msg["t"]), msg["cut"], msg.get("dead", ()))
+
+    def _open_gate(self, p: Participant, step: int, t: float, cut: dict, dead) -> None:
+        """Release ``p`` as step ``step`` at ``t`` once the store holds what ``cut`` promises."""
         # The participants the coordinator has declared dead so far: a deterministic view of
         # deaths (a scheduled crash is noticed while the crashing participant is outstanding).
-        p.lost = frozenset(int(q) for q in msg.get("dead", ()))
+        p.lost = frozenset(int(q) for q in dead)
         timer = asyncio.get_running_loop().call_later(
             self.gate_timeout_s, self._gate_expired, p.pid
         )
-        self._gates[p.pid] = _Gate(p, step, float(msg["t"]), cut, timer, time.monotonic())
+        self._gates[p.pid] = _Gate(p, step, t, cut, timer, time.monotonic())
         self._try_gates()
 
     def _missing(self, p: Participant, cut: dict) -> list[tuple[str, int, int, int]]:
@@ -408,6 +563,7 @@ class ClockHost:
             return
         self.end_reason, self.end_time = reason, t
         self.ended.set_result(reason)
+        self._batch = None
         for gate in self._gates.values():
             gate.timer.cancel()
         self._gates.clear()

@@ -102,6 +102,10 @@ class Schedule:
         self.lookahead = {k: float(v) for k, v in (lookahead or {}).items() if v > 0}
         self.death_lag = self.lookahead.get(death_stream, 0.0)
         self.parallel = parallel and bool(self.lookahead)
+        # Every rise of a sent count, in order: (stream, sender, count). A coordinator tells a
+        # host the counts of other hosts' senders from it (:meth:`changes_since`).
+        self.changes: list[tuple[str, int, int]] = []
+        self.changes_base = 0  # the index of changes[0] (the log is trimmed from the front)
         # Indexes kept up to date at every change of a participant (:meth:`_index`), so that
         # :meth:`next` costs O(changes) instead of O(participants) (1000 robots: a report cost
         # the coordinator ~25 ms of sorting and scanning).
@@ -174,6 +178,7 @@ class Schedule:
             if n > old:
                 s.sent[stream] = n
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
+                self.changes.append((stream, pid, n))
                 ks, counts = s.history.setdefault(stream, ([], []))
                 if ks and ks[-1] >= at:
                     at = ks[-1]  # a repeated report of sends already keyed: keep their key
@@ -523,6 +528,94 @@ class Schedule:
                     return True
                 break  # the smallest other than pid decides
         return False
+
+    # -- grants: a host releasing its own participants ---------------------------------------
+
+    @property
+    def batchable(self) -> bool:
+        """Whether hosts may run batches of their own releases (:meth:`grant`): one at a time
+        and without latency, where a release's cut is every frame sent before it."""
+        return not self.parallel and not self.lookahead
+
+    def grant(self, rel: Release) -> tuple[Key, tuple[str, ...]] | None:
+        """What lets ``rel``'s host go on releasing its own participants after ``rel`` exactly
+        as :meth:`next` would, without asking: ``(bound, wakes)``, or None (no batch now).
+
+        One at a time, while no participant of another host runs, the next release is the
+        least due key, and the keys of other hosts' participants change only through a frame
+        on a stream that wakes one of them. So the host may release its own participant with
+        the least key ``k`` (its cut: every frame sent before it) while ``k < bound`` - the
+        least key at which a participant of another host is due or may send - until one of its
+        participants sends on a stream of ``wakes`` (those that wake a participant), is woken
+        by a stream itself, reports a horizon, or leaves. None where that does not hold:
+        lookahead (several run at once), a participant of the host woken by a stream, one woken
+        by a stream and owed a frame (its due then moves with time), or a death that is not in
+        every later release's ``dead``.
+        """
+        host = rel.host
+        if not self.batchable or host is None:
+            return None
+        key = (rel.t, self.p[rel.pid].priority, rel.pid)
+        if any(death >= key for death, _ in self._dead):
+            return None
+        bound: Key = (math.inf, math.inf, math.inf)  # type: ignore[assignment]
+        wakes: set[str] = set()
+        for q in self._woken:
+            qs = self.p[q]
+            if qs.host == host or any(
+                self._first_undelivered(q, qs, stream) < math.inf for stream in qs.wake_on
+            ):
+                return None
+            wakes.update(qs.wake_on)
+            bound = min(bound, (qs.wake, qs.priority, q))
+        for k in self._static:  # due (the least of another host)
+            if self.p[k[2]].host != host:
+                bound = min(bound, k)
+                break
+        for k, q in self._live:  # may send (a horizon may come before the wake)
+            if self.p[q].host != host:
+                bound = min(bound, k)
+                break
+        return bound, tuple(sorted(wakes))
+
+    def changes_since(self, start: int, host: str) -> tuple[dict[str, dict[int, int]], int]:
+        """The sent counts of the participants of hosts other than ``host`` that rose since
+        change ``start`` of :attr:`changes` (all of them if the log no longer reaches back that
+        far), and the index to ask from next time."""
+        end = self.changes_base + len(self.changes)
+        out: dict[str, dict[int, int]] = {}
+        if start < self.changes_base:
+            for q, qs in self.p.items():
+                if qs.host != host:
+                    for stream, n in qs.sent.items():
+                        out.setdefault(stream, {})[q] = n
+            return out, end
+        for stream, q, n in self.changes[start - self.changes_base :]:
+            if self.p[q].host != host:
+                out.setdefault(stream, {})[q] = n
+        return out, end
+
+    def trim_changes(self, start: int) -> None:
+        """Forget the changes before index ``start`` (no host will ask from before it)."""
+        drop = min(start, self.changes_base + len(self.changes)) - self.changes_base
+        if drop > 0:
+            del self.changes[:drop]
+            self.changes_base += drop
+
+    def replay(self, pid: int, t: float, step: int) -> Release | None:
+        """Apply a release a host made within a grant: the release :meth:`next` gives now,
+        which must be ``pid``'s step ``step`` at ``t`` (None, and nothing changed, if it is
+        not: the host did not follow the rules)."""
+        if not self.batchable or self._running:
+            return None
+        s = self.p.get(pid)
+        if s is None or s.dead or s.done or s.running is not None or step != s.step + 1:
+            return None
+        woken = [self._due(q, self.p[q]) for q in self._woken]
+        first = min(self._static[:1] + woken, default=None)
+        if first is None or first[2] != pid or first[0] != t or not self._safe(pid, s, first):
+            return None
+        return self._release(pid, s, first)
 
     def _release(self, pid: int, s: _State, key: Key) -> Release:
         t = key[0]

@@ -1,8 +1,9 @@
 """The virtual-clock coordinator: decides who runs next and at which virtual time.
 
-Exactly one participant runs at a time. The pure core (:class:`Schedule`) keeps, per rostered
-participant, what its last report said (blocked step, wake time, ``wake_on`` streams, sent
-counts, done) and picks the next release; :class:`VirtualCoordinator` wires it to the bus.
+The pure core (:class:`Schedule`) keeps, per rostered participant, what its last report said
+(blocked step, wake time, ``wake_on`` streams, sent counts, done) and picks the next release
+(one at a time, or with stream latencies every participant no one can still owe a frame);
+:class:`VirtualCoordinator` wires it to the bus.
 
 Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
 
@@ -11,7 +12,14 @@ Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
   ``<identity>/<uuid>`` (two key chunks), the identity being the host's role.
 - ``ctl/<host>``  coordinator -> host: release ``{pid, t, step, cut, dead}``, ``cut`` being
   ``{stream: {sender: n}}``: the participant is owed the sender's first ``n`` frames, listed
-  for the senders with frames its earlier releases did not give it.
+  for the senders with frames its earlier releases did not give it. A *grant* is a release
+  with ``{g, bound, wakes, tot[, own]}`` added: after it the host goes on releasing its own
+  participants in key order below ``bound`` (:meth:`Schedule.grant`), each owed every frame
+  sent so far (``tot``: the sent counts of other hosts' senders that rose since its previous
+  grant; ``own``, in the first grant: the participants the coordinator knows it hosts), and
+  reports them all at once: ``{h, r: rows, b: [g, [[pid, t, step], ...]]}``, one row per
+  release in order. The coordinator replays them through the schedule, refusing (and ending
+  the mission on) any that :meth:`Schedule.next` would not have made.
 - ``ctl/all``     coordinator -> every host: ``{sync: 1}`` (repeat your reports).
 - ``end``         coordinator -> every host: ``{t, reason}``.
 - ``coord``       the coordinator's liveliness token (its loss ends the mission for hosts).
@@ -38,6 +46,9 @@ __all__ = ["Release", "Schedule", "VirtualCoordinator"]  # Release, Schedule: tr
 
 log = logging.getLogger(__name__)
 
+_CHANGES_KEPT = 1 << 16
+"""Sent-count changes the coordinator keeps for the next grants (older: every count is sent)."""
+
 
 class VirtualCoordinator:
     """Runs the virtual clock of one mission over the bus.
@@ -57,6 +68,9 @@ class VirtualCoordinator:
         parallel: with lookahead, run safe participants at once (False: one at a time).
         owners: which participants each host identity (the first chunk of its id) may report
             for; a row for another is refused and counted in :attr:`malformed` (None: any).
+        batch: which hosts get grants (batches of their own releases, one at a time without
+            latency): ``"remote"`` (those in other processes, where a round trip costs most),
+            ``"all"``, or ``"off"``. The releases are the same either way.
 
     Attributes:
         ended: a future resolved with the stats dict when the mission ends.
@@ -75,7 +89,11 @@ class VirtualCoordinator:
         lookahead: dict[str, float] | None = None,
         parallel: bool = True,
         owners: dict[str, set[int]] | None = None,
+        batch: str = "remote",
     ) -> None:
+        if batch not in ("remote", "all", "off"):
+            raise ValueError(f"'batch' must be 'remote', 'all' or 'off' (got {batch!r})")
+        self.batch = batch
         self.bus = bus
         self.owners = None if owners is None else {k: frozenset(v) for k, v in owners.items()}
         self.run_id = keys.validate_run_id(run)
@@ -83,7 +101,13 @@ class VirtualCoordinator:
         self.resend_s = resend_s
         self.ended: asyncio.Future = asyncio.get_running_loop().create_future()
         self._ctl: dict[str, object] = {}
-        self._last: dict[int, tuple[Release, float]] = {}  # outstanding releases, when sent
+        # outstanding releases: the release, when sent, the message
+        self._last: dict[int, tuple[Release, float, dict]] = {}
+        self._g = 0  # grants made
+        self._grants: dict[str, tuple[int, int, int]] = {}  # host -> (g, pid, step) outstanding
+        self._told: dict[str, int] = {}  # host -> index into schedule.changes it was told to
+        self.batches = 0  # grants answered
+        self.batched = 0  # releases hosts made within grants
         self._owned: list = []
         self._t0 = 0.0
         self._t_start: float | None = None
@@ -178,6 +202,7 @@ class VirtualCoordinator:
         try:
             msg = msgpack.unpackb(data, strict_map_key=False)
             named, rows = str(msg["h"]), list(msg["r"])
+            batch = msg.get("b")
         except Exception:
             self.malformed += 1
             log.warning("coordinator: malformed report on %s", key)
@@ -186,7 +211,10 @@ class VirtualCoordinator:
             self.malformed += 1
             log.warning("coordinator: report on %s names host %r", key, named[:80])
             return
-        self._on_rows(host, rows)
+        if batch is not None:
+            self._on_batch(host, batch, rows)
+        else:
+            self._on_rows(host, rows)
 
     def _on_rows(self, host: str, rows: list) -> None:
         if self.ended.done():
@@ -209,6 +237,59 @@ class VirtualCoordinator:
                 self._died(pid)
         self._advance()
 
+    def _on_batch(self, host: str, batch: object, rows: list) -> None:
+        """A host's answer to a grant: its releases in order, a report row for each."""
+        if self.ended.done():
+            return
+        try:
+            g, raw = batch  # type: ignore[misc]
+            entries = [(int(e[0]), float(e[1]), int(e[2])) for e in raw]
+            if not entries or len(entries) != len(rows):
+                raise ValueError("rows and releases differ in number")
+        except Exception:
+            self.malformed += 1
+            log.warning("coordinator: malformed batch report from host %s", host)
+            return
+        outstanding = self._grants.get(host)
+        if outstanding is None or outstanding[0] != g:
+            return  # a repeat of a batch already applied
+        if (entries[0][0], entries[0][2]) != outstanding[1:]:
+            self._refuse_batch(host, "its first release is not the granted one")
+            return
+        del self._grants[host]
+        self.batches += 1
+        sch = self.schedule
+        allowed = None if self.owners is None else self.owners.get(host.split("/", 1)[0], ())
+        for i, ((pid, t, step), row) in enumerate(zip(entries, rows, strict=True)):
+            if not isinstance(row, list) or not row or row[0] != pid:
+                self._refuse_batch(host, f"row {i} is not participant {pid}'s")
+                return
+            if allowed is not None and pid not in allowed:
+                self._refuse_batch(host, f"it may not report for participant {pid}")
+                return
+            if i:
+                rel = sch.replay(pid, t, step)
+                if rel is None or rel.host != host:
+                    self._refuse_batch(host, f"participant {pid} at t={t:g} was not next")
+                    return
+                self.batched += 1
+            was_dead = sch.p[pid].dead
+            try:
+                sch.on_report(host, *row)
+            except Exception:
+                self._refuse_batch(host, f"row {i} is malformed")
+                return
+            if not was_dead and sch.p[pid].dead:
+                self._died(pid)
+        self._advance()
+
+    def _refuse_batch(self, host: str, why: str) -> None:
+        # The host ran participants the schedule did not release: the mission is no longer
+        # the sequential schedule's, so it ends here, loudly.
+        self.malformed += 1
+        log.error("coordinator: batch report from host %s refused: %s", host, why)
+        self._finish("batch refused")
+
     def _on_alive(self, key: str, alive: bool) -> None:
         if self.ended.done():
             return  # DELETEs after the end are normal exits
@@ -225,6 +306,9 @@ class VirtualCoordinator:
         self._advance()
 
     def _died(self, pid: int) -> None:
+        for host, (_g, granted, _step) in list(self._grants.items()):
+            if granted == pid:  # its host is likely gone: a late batch report is not applied
+                del self._grants[host]
         if self._on_death is not None:
             self._on_death(pid, self.schedule.t)
 
@@ -247,18 +331,43 @@ class VirtualCoordinator:
             self._send(nxt)
 
     def _send(self, rel: Release) -> None:
-        self._last[rel.pid] = (rel, time.perf_counter())
-        msg = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut, "dead": rel.dead}
-        host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
+        msg: dict = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut}
+        msg["dead"] = rel.dead
+        local = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
+        if self.batch == "all" or (self.batch == "remote" and local is None):
+            self._add_grant(rel, msg)
+        self._last[rel.pid] = (rel, time.perf_counter(), msg)
+        self._put(rel.host, msg)
+
+    def _add_grant(self, rel: Release, msg: dict) -> None:
+        sch = self.schedule
+        grant = sch.grant(rel)
+        if grant is None:
+            return
+        bound, wakes = grant
+        host = rel.host
+        self._g += 1
+        start = self._told.get(host)
+        tot, end = sch.changes_since(-1 if start is None else start, host)
+        if start is None:  # its first grant: which participants it may release
+            msg["own"] = sorted(q for q, s in sch.p.items() if s.host == host)
+        self._told[host] = end
+        if len(sch.changes) > _CHANGES_KEPT:  # a host behind the log gets every count
+            sch.trim_changes(max(min(self._told.values()), end - _CHANGES_KEPT // 2))
+        msg.update(g=self._g, bound=list(bound), wakes=list(wakes), tot=tot)
+        self._grants[host] = (self._g, rel.pid, rel.step)
+
+    def _put(self, host_id: str, msg: dict) -> None:
+        host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(host_id)
         if host is not None:  # same process: skip Zenoh
             asyncio.get_running_loop().call_soon(host._on_ctl_msg, msg)
             return
-        pub = self._ctl.get(rel.host)
+        pub = self._ctl.get(host_id)
         if pub is None:
             pub = self.bus.publisher(
-                keys.clock(self.run_id, "ctl", rel.host), reliable=True, block=True
+                keys.clock(self.run_id, "ctl", host_id), reliable=True, block=True
             )
-            self._ctl[rel.host] = pub
+            self._ctl[host_id] = pub
             self._owned.append(pub)
         pub.put(msgpack.packb(msg))
 
@@ -274,7 +383,9 @@ class VirtualCoordinator:
                 last = self._last.get(pid)
                 stale = last is not None and now - last[1] > self.resend_s
                 if stale and last[0].step == sch.p[pid].released:
-                    self._send(last[0])  # lost, or a slow gate (the host ignores duplicates)
+                    # lost, or a slow gate or batch (the host ignores duplicates)
+                    self._last[pid] = (last[0], now, last[2])
+                    self._put(last[0].host, last[2])
 
     def _finish(self, reason: str) -> None:
         if self.ended.done():
@@ -296,5 +407,7 @@ class VirtualCoordinator:
             "max_concurrent": sch.max_running,
             "mean_concurrent": sch.sum_running / sch.events if sch.events else 0.0,
             "finished": sorted(p for p, s in sch.p.items() if s.done),
+            "batches": self.batches,
+            "batched": self.batched,
         }
         self.ended.set_result(stats)

@@ -11,12 +11,13 @@ import time
 import pytest
 
 from tests.transport import _procs
-from tests.transport._procs import SPAWN, get_msg, reference, sleeper
+from tests.transport._procs import SPAWN, get_msg, priority_of, reference, sleeper
 from transport import keys
 from transport.bus import Bus, BusConfig
 from transport.clock import Envelope, MissionOver, WallClock, frame, unframe
 from transport.clock_host import ClockHost
 from transport.errors import ClockError
+from transport.rng import keyed_rng
 from transport.vclock import Schedule, VirtualCoordinator
 
 SEED, N_WAKES = 7, 25
@@ -304,6 +305,123 @@ async def test_malformed_and_duplicate_frames_are_counted(hub, run_id):
     await host.close()
 
 
+# -- grants: a host releasing its own participants -----------------------------------------
+
+
+async def _mixed(host, pid: int, seed: int, n: int, rec: dict, leave_at: int | None) -> None:
+    """Random wake steps (ties), a radio message on most wake-ups, a leg to the referee on
+    some, a scheduled crash (``leave``) at ``leave_at``; records takes and known deaths."""
+    rng = keyed_rng(seed, "grant-mix", pid)
+    streams, pubs = ("radio", keys.END_STREAM), ("radio", "leg")
+    async with host.participant(pid, priority_of(pid), streams, publishes=pubs) as p:
+        t = 0.0
+        for i in range(n):
+            t += float(_procs.STEPS[int(rng.integers(len(_procs.STEPS)))])
+            await p.sleep_until(t)
+            got = [(e.sender, e.seq) for e in p.take("radio")]
+            rec.setdefault(pid, []).append((p.now(), got, sorted(p.lost)))
+            if p.take(keys.END_STREAM):
+                return
+            if i == leave_at:
+                await p.leave()
+                return
+            if rng.random() < 0.7:
+                p.publish("radio", b"%d:%d" % (pid, i))
+            if rng.random() < 0.2:
+                p.publish("leg", b"%d@%d" % (pid, i))
+
+
+async def _legs_referee(host, rec: dict, end_at: float) -> None:
+    """Woken by legs: answers each batch of legs on the radio; ends the mission at ``end_at``."""
+    async with host.participant(
+        keys.SIM_ID, 0, ("leg",), publishes=("radio", keys.END_STREAM)
+    ) as p:
+        while True:
+            await p.sleep_until(end_at, wake_on=("leg",))
+            legs = [(e.sender, e.seq) for e in p.take("leg")]
+            rec.setdefault(keys.SIM_ID, []).append((p.now(), legs, sorted(p.lost)))
+            if p.now() >= end_at:
+                p.publish(keys.END_STREAM, b"end")
+                return
+            if legs:
+                p.publish("radio", b"ack%d" % len(legs))
+
+
+async def _run_mixed(bus, run_id, seed: int, batch: str, placement: list[int], referee: int):
+    """Participants ``0..len(placement)-1`` on hosts ``placement[pid]``, the referee on host
+    ``referee`` (-1: none); every host in this process."""
+    n_hosts = max([*placement, referee]) + 1
+    rng = keyed_rng(seed, "grant-crashes")
+    leave = {pid: int(rng.integers(3, 12)) for pid in range(len(placement)) if rng.random() < 0.2}
+    roster = set(range(len(placement))) | ({keys.SIM_ID} if referee >= 0 else set())
+    coord = VirtualCoordinator(bus, run_id, roster, record=True, batch=batch)
+    hosts = [ClockHost(bus, run_id) for _ in range(n_hosts)]
+    rec: dict = {}
+    tasks = [
+        asyncio.ensure_future(_mixed(hosts[h], pid, seed, 18, rec, leave.get(pid)))
+        for pid, h in enumerate(placement)
+    ]
+    if referee >= 0:
+        tasks.append(asyncio.ensure_future(_legs_referee(hosts[referee], rec, 14.0)))
+    stats = await asyncio.wait_for(coord.run(), 30)
+    await asyncio.gather(*tasks)
+    for host in hosts:
+        await host.close()
+    await coord.close()
+    return stats, coord.log, rec
+
+
+@pytest.mark.parametrize("seed", range(8))
+async def test_grants_give_the_one_at_a_time_releases(bus, run_id, seed):
+    # Hosts releasing their own participants within grants (batch="all", every host) give the
+    # coordinator's releases one at a time exactly: the same trace, the same takes, the same
+    # deaths known at each wake-up; with ties, priorities, scheduled crashes, participants
+    # that finish early, and a referee woken by legs (on a host of its own, on a host shared
+    # with robots, or none), robots placed in blocks or at random over 1-3 hosts.
+    rng = keyed_rng(seed, "grant-placement")
+    n = int(rng.integers(3, 12))
+    hosts = int(rng.integers(1, 4))
+    blocks = seed % 2 == 0
+    placement = (
+        [pid * hosts // n for pid in range(n)]
+        if blocks
+        else [int(rng.integers(hosts)) for _ in range(n)]
+    )
+    referee = [-1, hosts, 0][seed % 3]
+    one = await _run_mixed(bus, run_id + "o", seed, "off", placement, referee)
+    batched = await _run_mixed(bus, run_id + "b", seed, "all", placement, referee)
+    assert batched[1] == one[1] and batched[2] == one[2]
+    assert batched[0]["dead"] == one[0]["dead"] and batched[0]["reason"] == one[0]["reason"]
+    assert one[0]["batches"] == 0 and batched[0]["batched"] > 0, batched[0]
+
+
+async def test_a_host_that_releases_past_its_bound_is_refused(bus, run_id, monkeypatch):
+    # The coordinator replays a batch through the schedule: a release that the schedule would
+    # not have made (here: the host ignores the grant's bound) ends the mission, loudly.
+    original = ClockHost._on_grant
+
+    def unbounded(self, msg):
+        original(self, {**msg, "bound": [math.inf, math.inf, math.inf]})
+
+    monkeypatch.setattr(ClockHost, "_on_grant", unbounded)
+    coord = VirtualCoordinator(bus, run_id, set(range(4)), batch="all")
+    hosts = [ClockHost(bus, run_id) for _ in range(2)]
+    takes: dict = {}
+    tasks = [asyncio.ensure_future(sleeper(hosts[p // 2], p, SEED, 10, takes)) for p in range(4)]
+    stats = await asyncio.wait_for(coord.run(), 30)
+    await asyncio.gather(*tasks)
+    assert stats["reason"] == "batch refused" and coord.malformed == 1
+    for host in hosts:
+        await host.close()
+    await coord.close()
+
+
+async def test_the_remote_default_grants_no_host_of_the_coordinators_process(bus, run_id):
+    stats, log, takes = await _run_local(bus, run_id, list(range(6)), hosts=2)
+    assert (log, takes) == reference(list(range(6)), SEED, N_WAKES)
+    assert stats["batches"] == 0  # in one process a round trip costs no Zenoh hop
+
+
 # -- across processes -----------------------------------------------------------------------
 
 
@@ -357,6 +475,8 @@ async def test_virtual_trace_across_three_processes(hub, run_id, placement):
     assert log1 == coord.log and takes1 == takes
     assert [pr.exitcode for pr in procs] == [0, 0, 0]
     assert stats["reason"] == "finished"
+    # in blocks, the hosts released some of their participants within grants (32 of 225)
+    assert placement != "blocks" or stats["batched"] > 0, stats
     await coord.close()
 
 
