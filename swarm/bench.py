@@ -51,6 +51,10 @@ def bench_transport(repeats: int = 1) -> dict[str, Any]:
     bus = bench_bus()
     clock_1 = bench_virtual_clock(n_participants=10, processes=1, events=3000)
     clock_3 = bench_virtual_clock(n_participants=10, processes=3, events=3000)
+    # grants against one release per round trip, side by side (the box's speed drifts)
+    clock_3_off = bench_virtual_clock(n_participants=10, processes=3, events=3000, batch="off")
+    clock_100 = bench_virtual_clock(n_participants=100, processes=2, events=3000)
+    clock_100_off = bench_virtual_clock(n_participants=100, processes=2, events=3000, batch="off")
     arena = ((-24.0, 24.0), (-24.0, 24.0))
     return {
         "msgs_per_s": bus["msgs_per_s"],
@@ -59,9 +63,24 @@ def bench_transport(repeats: int = 1) -> dict[str, Any]:
         "query_rtt_ms_p50": bus["query_rtt_ms_p50"],
         "virtual_clock_events_per_s": clock_1["events_per_s"],
         "virtual_clock_events_per_s_3_processes": clock_3["events_per_s"],
+        "virtual_clock_ms_per_event": clock_1["ms_per_event"],
+        "virtual_clock_ms_per_event_3_processes": clock_3["ms_per_event"],
+        "virtual_clock_ms_per_event_3_processes_unbatched": clock_3_off["ms_per_event"],
+        "virtual_clock_ms_per_event_100_2_processes": clock_100["ms_per_event"],
+        "virtual_clock_ms_per_event_100_2_processes_unbatched": clock_100_off["ms_per_event"],
+        "virtual_clock_batched_fraction_3_processes": clock_3["batched"] / clock_3["events"],
+        "virtual_clock_batched_fraction_100_2_processes": clock_100["batched"]
+        / clock_100["events"],
         "bytes_per_observation": bytes_per_observation(Codec(arena, compact=True)),
         "bytes_per_observation_msgpack": bytes_per_observation(Codec(arena, compact=False)),
-        "details": {"bus": bus, "clock_1_process": clock_1, "clock_3_processes": clock_3},
+        "details": {
+            "bus": bus,
+            "clock_1_process": clock_1,
+            "clock_3_processes": clock_3,
+            "clock_3_processes_unbatched": clock_3_off,
+            "clock_100_2_processes": clock_100,
+            "clock_100_2_processes_unbatched": clock_100_off,
+        },
     }
 
 

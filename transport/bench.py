@@ -2,7 +2,8 @@
 
 - :func:`bench_virtual_clock`: releases per second of the virtual clock with N participants
   spread over P processes (P = 1: one embedded session; P > 1: a hub here with the coordinator,
-  P spawned workers as clients), each waking at seeded times and broadcasting on ``radio``.
+  P spawned workers as clients), each waking at seeded times and broadcasting on ``radio``;
+  with grants (hosts releasing their own participants in batches) or without.
 - :func:`bench_bus`: a spawned client and a hub here: radio msgs/s across processes, one-way
   latency p50/p99 (paced messages, both ends stamp ``time.monotonic_ns``, which is system-wide on
   Linux), and query round trip p50.
@@ -54,12 +55,17 @@ def _clock_worker(locator: str, run: str, pids: list[int], wakes: int, seed: int
 
 
 def bench_virtual_clock(
-    n_participants: int = 10, processes: int = 1, events: int = 5000, seed: int = 0
+    n_participants: int = 10,
+    processes: int = 1,
+    events: int = 5000,
+    seed: int = 0,
+    batch: str = "remote",
 ) -> dict:
-    """Measure the virtual clock. Returns ``{events, events_per_s, ms_per_event, ...}``.
+    """Measure the virtual clock. Returns ``{events, events_per_s, ms_per_event, batched, ...}``.
 
     ``events`` is rounded up to a multiple of ``n_participants``; participants are placed on
-    processes in consecutive blocks.
+    processes in consecutive blocks. ``batch``: the coordinator's (``"off"``: one release per
+    round trip); ``batched`` counts the releases hosts made within grants.
     """
     if n_participants < 1 or processes < 1 or events < 1:
         raise ValueError(
@@ -73,7 +79,7 @@ def bench_virtual_clock(
     async def main() -> dict:
         config = BusConfig.embedded() if processes == 1 else BusConfig.hub()
         async with await Bus.open(config) as bus:
-            coord = VirtualCoordinator(bus, run, set(pids))
+            coord = VirtualCoordinator(bus, run, set(pids), batch=batch)
             procs, tasks, host = [], [], None
             if processes == 1:
                 host = ClockHost(bus, run)
