@@ -330,7 +330,9 @@ class ClockHost:
         self._open_gate(p, step, float(msg["t"]), msg["cut"], dead)
 
     def _batch_next(self, b: _Batch, p: Participant, gone: bool) -> None:
-        """After a batch release answered: release the next own participant, or report all."""
+        """After a batch release answered: report it, and release the next own participant
+        or end the batch. Each step is reported at once (``b: [g, [entry], index, last]``), so
+        that the coordinator replays it while the next one runs."""
         stop = (
             gone
             or bool(self._horizons)
@@ -338,11 +340,13 @@ class ClockHost:
             or any(p.sent.get(s, 0) > b.before.get(s, 0) for s in b.wakes)
         )
         q = None if stop else self._next_own(b)
-        if q is None or (q.wake, q.priority, q.pid) >= b.bound or q.wake == math.inf:
+        last = q is None or (q.wake, q.priority, q.pid) >= b.bound or q.wake == math.inf
+        index = len(b.rows) - 1
+        self._send_batch({"h": self.id, "r": b.rows[-1:], "b": [b.g, b.entries[-1:], index, last]})
+        if last or q is None:
             self._batch = None
-            msg = {"h": self.id, "r": b.rows, "b": [b.g, b.entries]}
-            self._answered = (b.g, msg)
-            self._send_batch(msg)
+            # kept whole, to be repeated should a part of it be lost (its grant comes again)
+            self._answered = (b.g, {"h": self.id, "r": b.rows, "b": [b.g, b.entries, 0, True]})
             return
         own = self._own or frozenset()
         cut: dict[str, dict[int, int]] = {}

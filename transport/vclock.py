@@ -17,9 +17,11 @@ Protocol (keys under ``swarm/<run>/clock/``; payloads msgpack):
   participants in key order below ``bound`` (:meth:`Schedule.grant`), each owed every frame
   sent so far (``tot``: the sent counts of other hosts' senders that rose since its previous
   grant; ``own``, in the first grant: the participants the coordinator knows it hosts), and
-  reports them all at once: ``{h, r: rows, b: [g, [[pid, t, step], ...]]}``, one row per
-  release in order. The coordinator replays them through the schedule, refusing (and ending
-  the mission on) any that :meth:`Schedule.next` would not have made.
+  reports each as it blocks: ``{h, r: [row], b: [g, [[pid, t, step]], index, last]}`` (the
+  whole batch from index 0 again if the grant is repeated after it ended). The coordinator
+  replays them through the schedule while the host runs the next, refusing (and ending the
+  mission on) any that :meth:`Schedule.next` would not have made, and releases nothing else
+  until the last.
 - ``ctl/all``     coordinator -> every host: ``{sync: 1}`` (repeat your reports).
 - ``end``         coordinator -> every host: ``{t, reason}``.
 - ``coord``       the coordinator's liveliness token (its loss ends the mission for hosts).
@@ -34,6 +36,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import msgpack
 
@@ -48,6 +51,19 @@ log = logging.getLogger(__name__)
 
 _CHANGES_KEPT = 1 << 16
 """Sent-count changes the coordinator keeps for the next grants (older: every count is sent)."""
+
+
+@dataclass(slots=True)
+class _Grant:
+    """A grant outstanding: whom it released first, the message (repeated while no part of
+    the answer comes), the next release of the batch to apply."""
+
+    g: int
+    pid: int
+    step: int
+    msg: dict
+    t_last: float  # when sent or last answered in part
+    next: int = 0
 
 
 class VirtualCoordinator:
@@ -104,7 +120,7 @@ class VirtualCoordinator:
         # outstanding releases: the release, when sent, the message
         self._last: dict[int, tuple[Release, float, dict]] = {}
         self._g = 0  # grants made
-        self._grants: dict[str, tuple[int, int, int]] = {}  # host -> (g, pid, step) outstanding
+        self._grants: dict[str, _Grant] = {}  # outstanding, by host
         self._told: dict[str, int] = {}  # host -> index into schedule.changes it was told to
         self.batches = 0  # grants answered
         self.batched = 0  # releases hosts made within grants
@@ -238,36 +254,40 @@ class VirtualCoordinator:
         self._advance()
 
     def _on_batch(self, host: str, batch: object, rows: list) -> None:
-        """A host's answer to a grant: its releases in order, a report row for each."""
+        """Part of a host's answer to a grant: releases ``index..`` of it in order, a report
+        row for each, and whether they are the last."""
         if self.ended.done():
             return
         try:
-            g, raw = batch  # type: ignore[misc]
+            g, raw, first, last = batch  # type: ignore[misc]
             entries = [(int(e[0]), float(e[1]), int(e[2])) for e in raw]
-            if not entries or len(entries) != len(rows):
+            first, last = int(first), bool(last)
+            if not entries or len(entries) != len(rows) or first < 0:
                 raise ValueError("rows and releases differ in number")
         except Exception:
             self.malformed += 1
             log.warning("coordinator: malformed batch report from host %s", host)
             return
-        outstanding = self._grants.get(host)
-        if outstanding is None or outstanding[0] != g:
-            return  # a repeat of a batch already applied
-        if (entries[0][0], entries[0][2]) != outstanding[1:]:
-            self._refuse_batch(host, "its first release is not the granted one")
-            return
-        del self._grants[host]
-        self.batches += 1
+        grant = self._grants.get(host)
+        if grant is None or grant.g != g or first > grant.next:
+            return  # a repeat of what was applied, or after a lost part (the whole comes again)
+        grant.t_last = time.perf_counter()
         sch = self.schedule
         allowed = None if self.owners is None else self.owners.get(host.split("/", 1)[0], ())
-        for i, ((pid, t, step), row) in enumerate(zip(entries, rows, strict=True)):
+        for i in range(grant.next - first, len(entries)):
+            pid, t, step = entries[i]
+            row, index = rows[i], first + i
             if not isinstance(row, list) or not row or row[0] != pid:
-                self._refuse_batch(host, f"row {i} is not participant {pid}'s")
+                self._refuse_batch(host, f"row {index} is not participant {pid}'s")
                 return
             if allowed is not None and pid not in allowed:
                 self._refuse_batch(host, f"it may not report for participant {pid}")
                 return
-            if i:
+            if index == 0:
+                if (pid, step) != (grant.pid, grant.step):
+                    self._refuse_batch(host, "its first release is not the granted one")
+                    return
+            else:
                 rel = sch.replay(pid, t, step)
                 if rel is None or rel.host != host:
                     self._refuse_batch(host, f"participant {pid} at t={t:g} was not next")
@@ -277,10 +297,14 @@ class VirtualCoordinator:
             try:
                 sch.on_report(host, *row)
             except Exception:
-                self._refuse_batch(host, f"row {i} is malformed")
+                self._refuse_batch(host, f"row {index} is malformed")
                 return
+            grant.next = index + 1
             if not was_dead and sch.p[pid].dead:
                 self._died(pid)
+        if last and self._grants.get(host) is grant:
+            del self._grants[host]
+            self.batches += 1
         self._advance()
 
     def _refuse_batch(self, host: str, why: str) -> None:
@@ -306,9 +330,9 @@ class VirtualCoordinator:
         self._advance()
 
     def _died(self, pid: int) -> None:
-        for host, (_g, granted, _step) in list(self._grants.items()):
-            if granted == pid:  # its host is likely gone: a late batch report is not applied
-                del self._grants[host]
+        # A host whose participant died mid-grant is likely gone: the clock goes on without
+        # the rest of its batch (a later part is not applied).
+        self._grants.pop(self.schedule.p[pid].host, None)  # type: ignore[arg-type]
         if self._on_death is not None:
             self._on_death(pid, self.schedule.t)
 
@@ -318,8 +342,9 @@ class VirtualCoordinator:
             log.info("coordinator: participant %s's token went; waiting %g s", pid, self.grace_s)
 
     def _advance(self) -> None:
-        # Every release that is safe now (one at a time without lookahead).
-        while not self.ended.done():
+        # Every release that is safe now (one at a time without lookahead); none while a host
+        # releases its own participants within a grant.
+        while not self.ended.done() and not self._grants:
             nxt = self.schedule.next()
             if nxt is None:
                 return
@@ -355,7 +380,7 @@ class VirtualCoordinator:
         if len(sch.changes) > _CHANGES_KEPT:  # a host behind the log gets every count
             sch.trim_changes(max(min(self._told.values()), end - _CHANGES_KEPT // 2))
         msg.update(g=self._g, bound=list(bound), wakes=list(wakes), tot=tot)
-        self._grants[host] = (self._g, rel.pid, rel.step)
+        self._grants[host] = _Grant(self._g, rel.pid, rel.step, msg, time.perf_counter())
 
     def _put(self, host_id: str, msg: dict) -> None:
         host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(host_id)
@@ -382,10 +407,15 @@ class VirtualCoordinator:
             for pid in sch.running():
                 last = self._last.get(pid)
                 stale = last is not None and now - last[1] > self.resend_s
-                if stale and last[0].step == sch.p[pid].released:
-                    # lost, or a slow gate or batch (the host ignores duplicates)
+                if stale and last[0].step == sch.p[pid].released and "g" not in last[2]:
+                    # lost, or a slow gate (the host ignores duplicates)
                     self._last[pid] = (last[0], now, last[2])
                     self._put(last[0].host, last[2])
+            for host, grant in list(self._grants.items()):
+                if now - grant.t_last > self.resend_s:
+                    # lost, a slow step, or a lost part of the answer (then it comes whole)
+                    grant.t_last = now
+                    self._put(host, grant.msg)
 
     def _finish(self, reason: str) -> None:
         if self.ended.done():

@@ -395,6 +395,37 @@ async def test_grants_give_the_one_at_a_time_releases(bus, run_id, seed):
     assert one[0]["batches"] == 0 and batched[0]["batched"] > 0, batched[0]
 
 
+async def test_lost_parts_of_a_batch_answer_come_again_whole(bus, run_id, monkeypatch):
+    # A part of a host's answer lost on the way (a hub restart) leaves its grant unanswered:
+    # the coordinator repeats the grant, the host repeats the whole batch once it has ended,
+    # and the coordinator applies what it had not: the same releases as without grants.
+    original = ClockHost._send_batch
+    sent: set = set()
+    lost: list = []
+
+    def lossy(self, msg):
+        g, _entries, index, _last = msg["b"]
+        if (g, index) not in sent:
+            sent.add((g, index))
+            if (g + index) % 3 == 1:
+                lost.append((g, index))
+                return
+        original(self, msg)
+
+    monkeypatch.setattr(ClockHost, "_send_batch", lossy)
+    coord = VirtualCoordinator(bus, run_id, set(range(6)), record=True, batch="all", resend_s=0.05)
+    hosts = [ClockHost(bus, run_id) for _ in range(2)]
+    takes: dict = {}
+    tasks = [asyncio.ensure_future(sleeper(hosts[p // 3], p, SEED, 12, takes)) for p in range(6)]
+    stats = await asyncio.wait_for(coord.run(), 60)
+    await asyncio.gather(*tasks)
+    for host in hosts:
+        await host.close()
+    await coord.close()
+    assert (coord.log, takes) == reference(list(range(6)), SEED, 12)
+    assert len(lost) > 5 and stats["batched"] > 0 and coord.malformed == 0
+
+
 async def test_a_host_that_releases_past_its_bound_is_refused(bus, run_id, monkeypatch):
     # The coordinator replays a batch through the schedule: a release that the schedule would
     # not have made (here: the host ignores the grant's bound) ends the mission, loudly.
