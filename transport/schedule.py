@@ -19,6 +19,8 @@ __all__ = ["Key", "Release", "Schedule"]
 Key = tuple[float, int, int]
 """``(time, priority, pid)``: the order of events (SimPy's ``(time, priority, counter)``)."""
 _START = -(2**62)  # priority of what was sent before any release (at start)
+CHANGES_KEPT = 1 << 16
+"""Sent-count rises :attr:`Schedule.changes` keeps at least (it holds at most twice as many)."""
 
 
 @dataclass(slots=True)
@@ -179,6 +181,9 @@ class Schedule:
                 s.sent[stream] = n
                 self.totals[stream] = self.totals.get(stream, 0) + n - old
                 self.changes.append((stream, pid, n))
+                if len(self.changes) > 2 * CHANGES_KEPT:  # bounded: older asks get every count
+                    del self.changes[:CHANGES_KEPT]
+                    self.changes_base += CHANGES_KEPT
                 ks, counts = s.history.setdefault(stream, ([], []))
                 if ks and ks[-1] >= at:
                     at = ks[-1]  # a repeated report of sends already keyed: keep their key
@@ -594,13 +599,6 @@ class Schedule:
             if self.p[q].host != host:
                 out.setdefault(stream, {})[q] = n
         return out, end
-
-    def trim_changes(self, start: int) -> None:
-        """Forget the changes before index ``start`` (no host will ask from before it)."""
-        drop = min(start, self.changes_base + len(self.changes)) - self.changes_base
-        if drop > 0:
-            del self.changes[:drop]
-            self.changes_base += drop
 
     def replay(self, pid: int, t: float, step: int) -> Release | None:
         """Apply a release a host made within a grant: the release :meth:`next` gives now,

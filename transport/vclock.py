@@ -49,9 +49,6 @@ __all__ = ["Release", "Schedule", "VirtualCoordinator"]  # Release, Schedule: tr
 
 log = logging.getLogger(__name__)
 
-_CHANGES_KEPT = 1 << 16
-"""Sent-count changes the coordinator keeps for the next grants (older: every count is sent)."""
-
 
 @dataclass(slots=True)
 class _Grant:
@@ -377,8 +374,6 @@ class VirtualCoordinator:
         if start is None:  # its first grant: which participants it may release
             msg["own"] = sorted(q for q, s in sch.p.items() if s.host == host)
         self._told[host] = end
-        if len(sch.changes) > _CHANGES_KEPT:  # a host behind the log gets every count
-            sch.trim_changes(max(min(self._told.values()), end - _CHANGES_KEPT // 2))
         msg.update(g=self._g, bound=list(bound), wakes=list(wakes), tot=tot)
         self._grants[host] = _Grant(self._g, rel.pid, rel.step, msg, time.perf_counter())
 

@@ -204,3 +204,59 @@ def test_a_release_lists_exactly_the_senders_whose_owed_count_grew(block):
         assert _drive(FullCut, seed) == _drive(Schedule, seed)
         checked += FullCut.checked
     assert checked > 500
+
+
+# -- grants ---------------------------------------------------------------------------------
+
+
+def _joined(hosts: dict[int, str], wakes: dict[int, float], wake_on=None, sent=None) -> Schedule:
+    s = Schedule(set(hosts))
+    for pid, host in hosts.items():
+        s.on_alive(pid, True)
+        on = (wake_on or {}).get(pid, ())
+        s.on_report(host, pid, 0, wakes[pid], on, (sent or {}).get(pid, {}), False, 0)
+    return s
+
+
+def test_a_grant_is_bounded_by_the_next_key_of_another_host():
+    s = _joined({0: "a", 1: "a", 2: "b", 3: "a"}, {0: 1.0, 1: 2.0, 2: 3.0, 3: 4.0})
+    rel = s.next()
+    assert (rel.pid, rel.host) == (0, "a")
+    assert s.grant(rel) == ((3.0, 0, 2), ())
+    # the host runs 0, then 1 (below the bound); then 2 (another host's) comes first
+    s.on_report("a", 0, 1, 9.0, (), {"radio": 1}, False, 0)
+    assert s.replay(2, 3.0, 1) is None  # not next: 1 is
+    rel1 = s.replay(1, 2.0, 1)
+    assert (rel1.pid, rel1.cut) == (1, {"radio": {0: 1}})
+    s.on_report("a", 1, 1, 9.0, (), {}, False, 0)
+    assert s.next().pid == 2
+
+
+def test_no_grant_where_the_host_cannot_know_the_order():
+    # a participant of the host woken by a stream, or latency (several run at once): no grant
+    woken = _joined({-1: "a", 0: "a", 1: "b"}, {-1: 50.0, 0: 1.0, 1: 2.0}, {-1: ("leg",)})
+    assert woken.grant(woken.next()) is None
+    free = _joined({-1: "s", 0: "a", 1: "b"}, {-1: 50.0, 0: 1.0, 1: 2.0}, {-1: ("leg",)})
+    rel = free.next()
+    assert rel.pid == 0 and free.grant(rel) == ((2.0, 0, 1), ("leg",))  # legs end the batch
+    la = Schedule({0, 1}, lookahead={"radio": 1.0}, parallel=False)
+    for pid in (0, 1):
+        la.on_alive(pid, True)
+        la.on_report("a", pid, 0, 1.0 + pid, (), {}, False, 0)
+    assert not la.batchable and la.grant(la.next()) is None
+
+
+def test_changes_since_gives_other_hosts_rises_and_everything_once_trimmed(monkeypatch):
+    import transport.schedule as schedule
+
+    monkeypatch.setattr(schedule, "CHANGES_KEPT", 2)
+    s = _joined({0: "a", 1: "b", 2: "b"}, {0: 1.0, 1: 2.0, 2: 3.0})
+    start = len(s.changes)
+    s.on_report("a", 0, 0, 1.0, (), {"radio": 1}, False, 0)
+    s.on_report("b", 1, 0, 2.0, (), {"radio": 2}, False, 0)
+    assert s.changes_since(start, "a") == ({"radio": {1: 2}}, start + 2)
+    assert s.changes_since(start, "b") == ({"radio": {0: 1}}, start + 2)
+    for n in range(3, 8):  # the log keeps 2-4 entries: older asks get every count
+        s.on_report("b", 2, 0, 3.0, (), {"radio": n}, False, 0)
+    assert s.changes_base > start
+    assert s.changes_since(start, "a") == ({"radio": {1: 2, 2: 7}}, s.changes_base + 3)
