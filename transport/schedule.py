@@ -359,11 +359,17 @@ class Schedule:
             return (qs.horizon, qs.priority, q)
         best: Key = (qs.wake, qs.priority, q)
         skip = (q, exclude)
-        for stream in qs.wake_on:  # woken by a frame: right after its sender's event
+        for stream in qs.wake_on:
             lat = self._lat(stream)
             first = self._first_undelivered(q, qs, stream)
             if first < math.inf:
-                best = min(best, (first, qs.priority, q) if lat else (first, -math.inf, q))
+                # woken by a frame: due when it is visible, not before the clock's time, in
+                # its own (priority, pid) place (and after its sender), as :meth:`_due` says.
+                # A lower bound (once ``(first, -inf)``) blocked participants due before it,
+                # while it waited for them: the clock stalled (a robot woken by the radio
+                # and a peer due at the same time; 150 of the 600 random schedules of
+                # tests/transport/test_schedule.py).
+                best = min(best, (max(first, self.t), qs.priority, q))
             # Whoever may send on the stream bounds it: the earliest of them, or, if one of
             # them may itself be woken early (no horizon), the earliest of anyone
             # (conservative; the simulator reports a horizon).

@@ -305,6 +305,41 @@ async def test_malformed_and_duplicate_frames_are_counted(hub, run_id):
     await host.close()
 
 
+async def test_a_participant_woken_by_the_radio_among_peers_due_at_the_same_times(bus, run_id):
+    # A listener woken by every radio frame, placed after its peers in the tie order, once
+    # held the clock forever: the schedule put its possible reply before a peer due at the
+    # same instant, and it waited for that peer. Now every frame reaches it once, at its send
+    # time, and the mission ends.
+    pids = list(range(5))
+    listener = 9
+    coord = VirtualCoordinator(bus, run_id, {*pids, listener}, record=True)
+    host = ClockHost(bus, run_id)
+    takes: dict = {}
+    heard: list = []
+
+    async def listen():
+        async with host.participant(listener, 2, ("radio",), publishes=("radio",)) as p:
+            while True:
+                await p.sleep_until(1e9, wake_on=("radio",))
+                if p.now() >= 1e9:
+                    return
+                heard.append((p.now(), sorted((e.sender, e.seq) for e in p.take("radio"))))
+
+    tasks = [asyncio.ensure_future(sleeper(host, p, SEED, 12, takes)) for p in pids]
+    tasks.append(asyncio.ensure_future(listen()))
+    stats = await asyncio.wait_for(coord.run(), 30)
+    await asyncio.gather(*tasks)
+    await host.close()
+    await coord.close()
+    assert stats["reason"] == "finished"
+    got = [m for _, ms in heard for m in ms]
+    assert sorted(got) == sorted((p, i) for p in pids for i in range(12)) and len(set(got)) == len(
+        got
+    )
+    send_times = {t for p in pids for t in _procs.wake_times(SEED, p, 12)}
+    assert {t for t, _ in heard} <= send_times
+
+
 # -- grants: a host releasing its own participants -----------------------------------------
 
 

@@ -40,7 +40,7 @@ class Plain(Schedule):
             lat = self._lat(stream)
             first = self._first_undelivered(q, qs, stream)
             if first < math.inf:
-                best = min(best, (first, qs.priority, q) if lat else (first, -math.inf, q))
+                best = min(best, (max(first, self.t), qs.priority, q))
             for r, rs in live:
                 if rs.pubs is None or stream in rs.pubs:
                     if rs.wake_on and rs.horizon is None:  # may be woken early: anyone's next
@@ -161,7 +161,9 @@ def test_indexed_schedule_makes_the_plain_definitions_releases(block):
         assert fast == plain, f"world {seed}"
         ends.add(plain[-1])
         assert any(len(r) == 5 for r in plain)
-    assert ends & {"finished", "stalled"}
+    # every world ends (or is left with participants that wake on nothing): none stalls with
+    # candidates left and nothing running
+    assert "finished" in ends and ends <= {"finished", "idle"}, ends
 
 
 class FullCut(Schedule):
@@ -260,3 +262,22 @@ def test_changes_since_gives_other_hosts_rises_and_everything_once_trimmed(monke
         s.on_report("b", 2, 0, 3.0, (), {"radio": n}, False, 0)
     assert s.changes_base > start
     assert s.changes_since(start, "a") == ({"radio": {1: 2, 2: 7}}, s.changes_base + 3)
+
+
+def test_a_participant_woken_by_a_frame_does_not_block_one_due_before_it():
+    # 5 is woken by 3's frame at t = 1; 4, due at t = 1 too, comes before 5 in the order: it
+    # runs (without 5's frames, which come after), then 5. The bound once put 5's possible send
+    # before everyone at t = 1, so 4 waited for 5 and 5 for 4: the clock stalled.
+    for make in (Schedule, Plain):
+        s = make({3, 4, 5})
+        for pid, wake, on in ((3, 1.0, ()), (4, 1.0, ()), (5, 9.0, ("radio",))):
+            s.on_alive(pid, True)
+            s.on_report("h", pid, 0, wake, on, {}, False, 1, False, ["radio"], ["radio"], None)
+        assert s.next().pid == 3
+        s.on_report("h", 3, 1, 5.0, (), {"radio": 1}, False, 1, False, ["radio"], ["radio"], None)
+        rel = s.next()
+        assert (rel.pid, rel.t, rel.cut) == (4, 1.0, {"radio": {3: 1}})
+        assert s.next() is None  # one at a time
+        s.on_report("h", 4, 1, 5.0, (), {"radio": 1}, False, 1, False, ["radio"], ["radio"], None)
+        rel = s.next()
+        assert (rel.pid, rel.t, rel.cut) == (5, 1.0, {"radio": {3: 1, 4: 1}})
