@@ -281,3 +281,63 @@ def test_a_participant_woken_by_a_frame_does_not_block_one_due_before_it():
         s.on_report("h", 4, 1, 5.0, (), {"radio": 1}, False, 1, False, ["radio"], ["radio"], None)
         rel = s.next()
         assert (rel.pid, rel.t, rel.cut) == (5, 1.0, {"radio": {3: 1, 4: 1}})
+
+
+def _drive_answers(seed: int, parallel: bool, max_reports: int = 600):
+    """Like :func:`_drive`, but what a participant does at a step depends only on (world,
+    participant, step, release time), not on the order it is answered in: the releases of the
+    parallel schedule and of the one-at-a-time one can be compared as sets."""
+    pids, lookahead, _parallel, kinds = _world(seed)
+    s = Schedule(set(pids), lookahead=lookahead, parallel=parallel)
+    order = random.Random(seed * 7 + 1)
+    state = {p: {"step": 0, "sent": {}, "wake": order.choice([0.0, 0.5, 1.0])} for p in pids}
+
+    def report(p: int, done: bool = False) -> None:
+        subs, pubs, wake_on, horizon = kinds[p]
+        x = state[p]
+        s.on_report("h", p, x["step"], x["wake"], wake_on, dict(x["sent"]), done, p % 3, False,
+                    subs, pubs, x["wake"] if horizon else None)  # fmt: skip
+
+    for p in pids:
+        s.on_alive(p, True)
+        report(p)
+    out, pending = [], []
+    for _ in range(max_reports):
+        while True:
+            rel = s.next()
+            if rel is None or isinstance(rel, str):
+                break
+            cut = sorted((st, sorted(per.items())) for st, per in rel.cut.items())
+            out.append((rel.pid, rel.t, rel.step, cut))
+            pending.append(rel)
+        if isinstance(rel, str) or not pending:
+            return sorted(out), rel or "stalled"
+        rel = pending.pop(order.randrange(len(pending)))
+        p, x = rel.pid, state[rel.pid]
+        r = random.Random(f"{seed}/{p}/{rel.step}/{rel.t}")
+        x["step"] = rel.step
+        for stream in kinds[p][1] or ["radio", "leg"]:
+            if r.random() < 0.6:
+                x["sent"][stream] = x["sent"].get(stream, 0) + r.randint(1, 2)
+        x["wake"] = rel.t + r.choice([0.0, 0.25, 0.5, 1.0, 1.5, 2.0])
+        report(p, done=rel.t > 12)
+    return sorted(out), "too long"
+
+
+def test_parallel_releases_are_the_one_at_a_time_releases_without_woken_participants():
+    # With latency, every participant no one can still owe a frame runs at once; the releases
+    # (who, when, which step, what cut) are those of the one-at-a-time schedule with the same
+    # latency, answered in any order: 88 random worlds with ties, priorities, horizons, streams
+    # with and without latency, participants reading or sending anything. (Participants woken
+    # by a stream are left out: with latency their due moves with the clock, and the parallel
+    # releases then differ in most worlds; see docs/transport.md.)
+    compared = 0
+    for seed in range(600):
+        pids, lookahead, _parallel, kinds = _world(seed)
+        if not lookahead or any(kinds[p][2] for p in pids):
+            continue
+        par, par_end = _drive_answers(seed, True)
+        seq, seq_end = _drive_answers(seed, False)
+        assert par_end == seq_end and par == seq, f"world {seed}"
+        compared += par_end == "finished"
+    assert compared >= 80
