@@ -77,6 +77,7 @@ def test_a_pass_with_another_result_fails_the_bench(monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # six `swarm run` children: ~30 s of CPU, far more on a throttled box
 def test_bench_scale_runs_real_missions_in_two_passes_and_asserts_they_agree():
     out = bench_scale([2], seed=0, passes=2, parallel_robots=2)
     assert out["passes"] == 2

@@ -27,7 +27,8 @@ from swarm.view.session import replay  # noqa: E402
 
 CHROMIUM_ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
                  "--ignore-gpu-blocklist"]  # fmt: skip
-LOAD_LIMIT_S = 150.0  # a hang guard: the software rasteriser on a loaded 2-core box is slow
+LOAD_LIMIT_S = 400.0  # a hang guard: the software rasteriser on a loaded 2-core box is slow
+# (150 s ran out once while the box ran the whole suite ~5x slower than usual: 28 min)
 SHOT_TIMEOUT_MS = 120_000  # one screenshot, same reason (Playwright's default is 30 s)
 
 
@@ -73,7 +74,7 @@ def screenshot(url: str, out: Path, *, min_pixels: int = 40, robots: int = 5) ->
     return {"pixels": shown, "errors": errors}
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(900)
 def test_the_served_web_viewer_draws_the_mission_in_headless_chromium(tmp_path: Path) -> None:
     run = tmp_path / "run"
     argv = ["run", "case2", "--seed", "1", "--snapshot-at", "10", "--out", str(run), "--quiet",
