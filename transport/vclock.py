@@ -353,8 +353,7 @@ class VirtualCoordinator:
             self._send(nxt)
 
     def _send(self, rel: Release) -> None:
-        msg: dict = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut}
-        msg["dead"] = rel.dead
+        msg: dict = {"pid": rel.pid, "t": rel.t, "step": rel.step, "cut": rel.cut, "dead": rel.dead}
         local = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
         if self.batch == "all" or (self.batch == "remote" and local is None):
             self._add_grant(rel, msg)

@@ -23,22 +23,36 @@ from transport.vclock import Schedule, VirtualCoordinator
 SEED, N_WAKES = 7, 25
 
 
-async def _run_local(
-    bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1, lookahead=None, par=True, resend_s=0.5
-):
+def _start_local(
+    bus, run_id, pids, seed=SEED, n=N_WAKES, hosts=1, lookahead=None, par=True, resend_s=0.5,
+    batch="remote", blocks=False,
+):  # fmt: skip
+    """A recording coordinator and ``hosts`` hosts in this process, a :func:`sleeper` for each
+    of ``pids`` (round robin over the hosts, or in consecutive ``blocks``)."""
     coord = VirtualCoordinator(
-        bus, run_id, set(pids), record=True, lookahead=lookahead, parallel=par, resend_s=resend_s
-    )
+        bus, run_id, set(pids), record=True, lookahead=lookahead, parallel=par,
+        resend_s=resend_s, batch=batch,
+    )  # fmt: skip
     hs = [ClockHost(bus, run_id) for _ in range(hosts)]
     takes: dict = {}
+    where = [i * hosts // len(pids) if blocks else i % hosts for i in range(len(pids))]
     tasks = [
-        asyncio.ensure_future(sleeper(hs[i % hosts], p, seed, n, takes)) for i, p in enumerate(pids)
+        asyncio.ensure_future(sleeper(hs[where[i]], p, seed, n, takes)) for i, p in enumerate(pids)
     ]
-    stats = await asyncio.wait_for(coord.run(), 30)
+    return coord, hs, tasks, takes
+
+
+async def _wind_down(coord, hosts, tasks) -> None:
     await asyncio.gather(*tasks)
-    for host in hs:
+    for host in hosts:
         await host.close()
     await coord.close()
+
+
+async def _run_local(bus, run_id, pids, **kw):
+    coord, hosts, tasks, takes = _start_local(bus, run_id, pids, **kw)
+    stats = await asyncio.wait_for(coord.run(), 30)
+    await _wind_down(coord, hosts, tasks)
     return stats, coord.log, takes
 
 
@@ -328,9 +342,7 @@ async def test_a_participant_woken_by_the_radio_among_peers_due_at_the_same_time
     tasks = [asyncio.ensure_future(sleeper(host, p, SEED, 12, takes)) for p in pids]
     tasks.append(asyncio.ensure_future(listen()))
     stats = await asyncio.wait_for(coord.run(), 30)
-    await asyncio.gather(*tasks)
-    await host.close()
-    await coord.close()
+    await _wind_down(coord, [host], tasks)
     assert stats["reason"] == "finished"
     got = [m for _, ms in heard for m in ms]
     assert sorted(got) == sorted((p, i) for p in pids for i in range(12)) and len(set(got)) == len(
@@ -399,10 +411,7 @@ async def _run_mixed(bus, run_id, seed: int, batch: str, placement: list[int], r
     if referee >= 0:
         tasks.append(asyncio.ensure_future(_legs_referee(hosts[referee], rec, 14.0)))
     stats = await asyncio.wait_for(coord.run(), 30)
-    await asyncio.gather(*tasks)
-    for host in hosts:
-        await host.close()
-    await coord.close()
+    await _wind_down(coord, hosts, tasks)
     return stats, coord.log, rec
 
 
@@ -448,15 +457,11 @@ async def test_lost_parts_of_a_batch_answer_come_again_whole(bus, run_id, monkey
         original(self, msg)
 
     monkeypatch.setattr(ClockHost, "_send_batch", lossy)
-    coord = VirtualCoordinator(bus, run_id, set(range(6)), record=True, batch="all", resend_s=0.05)
-    hosts = [ClockHost(bus, run_id) for _ in range(2)]
-    takes: dict = {}
-    tasks = [asyncio.ensure_future(sleeper(hosts[p // 3], p, SEED, 12, takes)) for p in range(6)]
+    coord, hosts, tasks, takes = _start_local(
+        bus, run_id, range(6), n=12, hosts=2, resend_s=0.05, batch="all", blocks=True
+    )
     stats = await asyncio.wait_for(coord.run(), 60)
-    await asyncio.gather(*tasks)
-    for host in hosts:
-        await host.close()
-    await coord.close()
+    await _wind_down(coord, hosts, tasks)
     assert (coord.log, takes) == reference(list(range(6)), SEED, 12)
     assert len(lost) > 5 and stats["batched"] > 0 and coord.malformed == 0
 
@@ -470,16 +475,12 @@ async def test_a_host_that_releases_past_its_bound_is_refused(bus, run_id, monke
         original(self, {**msg, "bound": [math.inf, math.inf, math.inf]})
 
     monkeypatch.setattr(ClockHost, "_on_grant", unbounded)
-    coord = VirtualCoordinator(bus, run_id, set(range(4)), batch="all")
-    hosts = [ClockHost(bus, run_id) for _ in range(2)]
-    takes: dict = {}
-    tasks = [asyncio.ensure_future(sleeper(hosts[p // 2], p, SEED, 10, takes)) for p in range(4)]
+    coord, hosts, tasks, _takes = _start_local(
+        bus, run_id, range(4), n=10, hosts=2, batch="all", blocks=True
+    )
     stats = await asyncio.wait_for(coord.run(), 30)
-    await asyncio.gather(*tasks)
+    await _wind_down(coord, hosts, tasks)
     assert stats["reason"] == "batch refused" and coord.malformed == 1
-    for host in hosts:
-        await host.close()
-    await coord.close()
 
 
 async def test_the_remote_default_grants_no_host_of_the_coordinators_process(bus, run_id):

@@ -103,11 +103,12 @@ def _world(seed: int):
     return pids, lookahead, r.random() < 0.8, kinds
 
 
-def _drive(cls: type[Schedule], seed: int, max_reports: int = 600) -> list:
-    """Run a world to its end, answering released participants in a seeded random order
-    (some die, leave or finish); return every release (pid, t, step, cut, dead) and event."""
-    pids, lookahead, parallel, kinds = _world(seed)
-    s = cls(set(pids), lookahead=lookahead, parallel=parallel)
+def _start(cls: type[Schedule], seed: int, parallel: bool | None = None):
+    """World ``seed``'s schedule (``parallel``: the world's own if None) with every participant
+    joined and reported; returns it, the participants' kinds and states, the seeded answer
+    order, and the ``report(pid, done=, gone=)`` that reports a participant's state."""
+    pids, lookahead, own_parallel, kinds = _world(seed)
+    s = cls(set(pids), lookahead=lookahead, parallel=own_parallel if parallel is None else parallel)
     rng = random.Random(seed * 7 + 1)
     state = {p: {"step": 0, "sent": {}, "wake": rng.choice([0.0, 0.5, 1.0])} for p in pids}
 
@@ -120,6 +121,13 @@ def _drive(cls: type[Schedule], seed: int, max_reports: int = 600) -> list:
     for p in pids:
         s.on_alive(p, True)
         report(p)
+    return s, kinds, state, rng, report
+
+
+def _drive(cls: type[Schedule], seed: int, max_reports: int = 600) -> list:
+    """Run a world to its end, answering released participants in a seeded random order
+    (some die, leave or finish); return every release (pid, t, step, cut, dead) and event."""
+    s, kinds, state, rng, report = _start(cls, seed)
     out: list = []
     pending = []
     for _ in range(max_reports):
@@ -287,20 +295,7 @@ def _drive_answers(seed: int, parallel: bool, max_reports: int = 600):
     """Like :func:`_drive`, but what a participant does at a step depends only on (world,
     participant, step, release time), not on the order it is answered in: the releases of the
     parallel schedule and of the one-at-a-time one can be compared as sets."""
-    pids, lookahead, _parallel, kinds = _world(seed)
-    s = Schedule(set(pids), lookahead=lookahead, parallel=parallel)
-    order = random.Random(seed * 7 + 1)
-    state = {p: {"step": 0, "sent": {}, "wake": order.choice([0.0, 0.5, 1.0])} for p in pids}
-
-    def report(p: int, done: bool = False) -> None:
-        subs, pubs, wake_on, horizon = kinds[p]
-        x = state[p]
-        s.on_report("h", p, x["step"], x["wake"], wake_on, dict(x["sent"]), done, p % 3, False,
-                    subs, pubs, x["wake"] if horizon else None)  # fmt: skip
-
-    for p in pids:
-        s.on_alive(p, True)
-        report(p)
+    s, kinds, state, order, report = _start(Schedule, seed, parallel)
     out, pending = [], []
     for _ in range(max_reports):
         while True:
