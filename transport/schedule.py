@@ -16,8 +16,12 @@ from transport import keys
 
 __all__ = ["Key", "Release", "Schedule"]
 
-Key = tuple[float, int, int]
-"""``(time, priority, pid)``: the order of events (SimPy's ``(time, priority, counter)``)."""
+Key = tuple
+"""``(time, priority, pid)``: the order of events (SimPy's ``(time, priority, counter)``). A
+participant woken by a frame without latency whose own key is below its sender's release is
+keyed right after that release: the release's key followed by its own (``(t, 5, 3, t, 1, 7)``
+sorts after ``(t, 5, 3)`` and before anything after it), so keys give the order releases are
+made in, however many run at once."""
 _START = -(2**62)  # priority of what was sent before any release (at start)
 CHANGES_KEPT = 1 << 16
 """Sent-count rises :attr:`Schedule.changes` keeps at least (it holds at most twice as many)."""
@@ -39,10 +43,11 @@ class _State:
     pubs: frozenset[str] | None = None  # streams it sends on (None: unknown, any)
     horizon: float | None = None  # reported: it sends nothing before this time
     running: float | None = None  # release time of its outstanding step, if any
+    order: Key | None = None  # key of its last release (its sends' place in the order)
     death: Key | None = None
     # Per stream and sender: how many of the sender's frames it has been given.
     delivered: dict[str, dict[int, int]] = field(default_factory=dict)
-    # Per stream: (key of the step, count after it) of its own sends, in order.
+    # Per stream: (key of the release, count after it) of its own sends, in order.
     history: dict[str, tuple[list[Key], list[int]]] = field(default_factory=dict)
 
 
@@ -167,7 +172,7 @@ class Schedule:
         if s is None or s.dead or step < s.step:
             return  # not rostered, dead (frozen), or stale
         answered = s.running is not None and (int(step) >= s.released or bool(done) or gone)
-        at: Key = (s.running, s.priority, pid) if answered else (0.0, _START, pid)
+        at: Key = s.order if answered and s.order is not None else (0.0, _START, pid)
         s.host, s.priority, s.step = host, int(prio), int(step)
         s.wake, s.wake_on = float(wake), tuple(wake_on)
         if subs is not None:
@@ -231,8 +236,9 @@ class Schedule:
     def _lat(self, stream: str) -> float:
         return self.lookahead.get(stream, 0.0)
 
-    def _first_undelivered(self, pid: int, s: _State, stream: str) -> float:
-        """When the earliest frame on ``stream`` not yet given to ``pid`` becomes visible."""
+    def _first_undelivered(self, pid: int, s: _State, stream: str) -> Key | None:
+        """The key of the release that sent the first frame on ``stream`` not yet given to
+        ``pid`` (None: there is none)."""
         got = s.delivered.get(stream, {})
         pend = self._pend.get((pid, stream))
         if pend is None:  # first asked: from now on kept up to date by reports (_owe)
@@ -244,27 +250,38 @@ class Schedule:
                 if q != pid:
                     self._owe(pid, q, stream, pend)
         heap, members = pend
-        # The heap holds, per sender, the send time of its first frame not given to pid when
-        # it was filed; deliveries only move that later, so stale tops are refiled or dropped.
+        # The heap holds, per sender, the key of its first frame not given to pid when it was
+        # filed; deliveries only move that later, so stale tops are refiled or dropped.
         while heap:
-            t, q = heap[0]
+            k, q = heap[0]
             now = self._first_frame_after(self.p[q], stream, got.get(q, 0))
             if now is None:
                 heapq.heappop(heap)
                 members.discard(q)
-            elif now != t:
+            elif now != k:
                 heapq.heapreplace(heap, (now, q))
             else:
-                return t + self._lat(stream)
-        return math.inf
+                return k
+        return None
 
     @staticmethod
-    def _first_frame_after(qs: _State, stream: str, got: int) -> float | None:
-        """The send time of ``q``'s first frame on ``stream`` after its first ``got``."""
+    def _first_frame_after(qs: _State, stream: str, got: int) -> Key | None:
+        """The key of the release that sent ``q``'s first frame on ``stream`` after its first
+        ``got``."""
         if qs.sent.get(stream, 0) <= got:
             return None
         ks, counts = qs.history[stream]
-        return ks[bisect.bisect_right(counts, got)][0]
+        return ks[bisect.bisect_right(counts, got)]
+
+    def _woken_key(self, pid: int, s: _State, stream: str) -> Key | None:
+        """``pid``'s key if woken by its first undelivered frame on ``stream`` (None: none): at
+        the time the frame becomes visible in its own ``(priority, pid)`` place, and after the
+        release that sent it (the sender's key followed by its own, when that is below)."""
+        sent = self._first_undelivered(pid, s, stream)
+        if sent is None:
+            return None
+        own = (sent[0] + self._lat(stream), s.priority, pid)
+        return own if own > sent else (*sent, *own)
 
     def _owe(self, pid: int, q: int, stream: str, pend: tuple[list, set[int]]) -> None:
         """File ``q`` in ``pid``'s heap for ``stream`` if it has frames ``pid`` was not given."""
@@ -277,17 +294,28 @@ class Schedule:
             heapq.heappush(heap, (t, q))
             members.add(q)
 
+    @staticmethod
+    def _wake_key(pid: int, s: _State) -> Key:
+        """``pid``'s key when due at its wake time: its own ``(wake, priority, pid)``, or, due
+        again at the place of its last release (a step of no duration), right after that
+        release and what it woke."""
+        own = (s.wake, s.priority, pid)
+        last = s.order
+        return own if last is None or own > last else (*last, math.inf, s.priority, pid)
+
     def _due(self, pid: int, s: _State) -> Key:
-        t = s.wake
+        best: Key = self._wake_key(pid, s)
         for stream in s.wake_on:
-            t = min(t, max(self._first_undelivered(pid, s, stream), self.t))
-        return (t, s.priority, pid)
+            k = self._woken_key(pid, s, stream)
+            if k is not None and k < best:
+                best = k
+        return best
 
     @staticmethod
     def _fixed(qs: _State) -> bool:
         """Whether ``q``'s next-send bound (:meth:`_next_send`) is the same whoever asks:
-        running, with a reported horizon, or woken by no stream."""
-        return qs.running is not None or qs.horizon is not None or not qs.wake_on
+        running, or woken by no stream."""
+        return qs.running is not None or not qs.wake_on
 
     def _index(self, pid: int) -> None:
         """File ``pid`` anew in the indexes after a change of its state."""
@@ -320,7 +348,7 @@ class Schedule:
             if s.wake_on:
                 self._woken.add(pid)
             else:
-                cand = (s.wake, s.priority, pid)
+                cand = self._wake_key(pid, s)
                 bisect.insort(self._static, cand)
         item = (self._plain_next(pid, s), pid)
         bisect.insort(self._live, item)
@@ -353,23 +381,20 @@ class Schedule:
     def _next_send(self, q: int, qs: _State, exclude: int) -> Key:
         """The earliest event at which ``q`` may still send (a lower bound), as seen by
         ``exclude`` (whose own future frames come after its own event)."""
-        if qs.running is not None:
-            return (qs.running, qs.priority, q)
-        if qs.horizon is not None:
-            return (qs.horizon, qs.priority, q)
-        best: Key = (qs.wake, qs.priority, q)
+        if qs.running is not None or not qs.wake_on:
+            return self._plain_next(q, qs)
+        best: Key = self._wake_key(q, qs)
         skip = (q, exclude)
         for stream in qs.wake_on:
             lat = self._lat(stream)
-            first = self._first_undelivered(q, qs, stream)
-            if first < math.inf:
-                # woken by a frame: due when it is visible, not before the clock's time, in
-                # its own (priority, pid) place (and after its sender), as :meth:`_due` says.
-                # A lower bound (once ``(first, -inf)``) blocked participants due before it,
-                # while it waited for them: the clock stalled (a robot woken by the radio
-                # and a peer due at the same time; 150 of the 600 random schedules of
-                # tests/transport/test_schedule.py).
-                best = min(best, (max(first, self.t), qs.priority, q))
+            first = self._woken_key(q, qs, stream)
+            if first is not None:
+                # woken by a frame: due as :meth:`_due` says, in its own (priority, pid) place
+                # after its sender. A lower bound (once ``(time, -inf)``) blocked participants
+                # due before it, while it waited for them: the clock stalled (a robot woken by
+                # the radio and a peer due at the same time; 150 of the 600 random schedules
+                # of tests/transport/test_schedule.py).
+                best = min(best, first)
             # Whoever may send on the stream bounds it: the earliest of them, or, if one of
             # them may itself be woken early (no horizon), the earliest of anyone
             # (conservative; the simulator reports a horizon).
@@ -381,14 +406,18 @@ class Schedule:
                 k = min((x for x in ks if x is not None), default=None)
             if k is not None:
                 best = min(best, (k[0] + lat, qs.priority, q) if lat else k)
+        if qs.horizon is not None:  # it sends nothing before then
+            best = max(best, (qs.horizon, qs.priority, q))
         return best
 
     def _plain_next(self, r: int, rs: _State) -> Key:
         if rs.running is not None:
-            return (rs.running, rs.priority, r)
-        if rs.horizon is not None:
-            return (rs.horizon, rs.priority, r)
-        return (rs.wake, rs.priority, r)
+            return rs.order  # type: ignore[return-value]
+        if rs.horizon is None:
+            return self._wake_key(r, rs)
+        horizon = (rs.horizon, rs.priority, r)
+        # a participant woken by a stream may run before its wake; one woken by no stream not
+        return horizon if rs.wake_on else max(horizon, self._wake_key(r, rs))
 
     def _safe(self, pid: int, s: _State, key: Key) -> bool:
         """Whether no other participant can still send ``pid`` a frame it is owed at ``key``.
@@ -434,8 +463,8 @@ class Schedule:
         100 robots: half the entries; the simulator's releases ~1 % of them)."""
         cut: dict[str, dict[int, int]] = {}
         subs = s.subs
-        # per stream: its latency, the last send key a frame may have to be in the cut, and
-        # what pid was given of each sender so far
+        # per stream: whether it has latency, the key a frame's release must be below to be in
+        # the cut, and what pid was given of each sender so far
         bounds: dict[str, tuple[float, Key, dict[int, int]]] = {}
         for q, qs in self.p.items():
             for stream, (ks, counts) in qs.history.items():
@@ -444,17 +473,17 @@ class Schedule:
                 lb = bounds.get(stream)
                 if lb is None:
                     lat = self._lat(stream)
-                    got = s.delivered.get(stream, {})
-                    lb = bounds[stream] = (lat, (key[0] - lat, math.inf, math.inf), got)
-                if q == pid or lb[0] == 0:
-                    # Without latency: everything sent before this release, in the order the
-                    # releases happened (a participant woken by a frame comes after its sender
-                    # even at a smaller key). Safety guarantees nobody is still owing it one.
-                    n = qs.sent.get(stream, 0)
-                elif ks and ks[-1] <= lb[1]:  # all of it old enough (bisect would give len)
+                    # without latency, every frame of a release before this one (keys are the
+                    # order; with lookahead a participant after it may have run already); with
+                    # latency L, every frame sent at a time <= t - L
+                    below = key if lat == 0 else (key[0] - lat, math.inf, math.inf)
+                    lb = bounds[stream] = (lat, below, s.delivered.get(stream, {}))
+                if q == pid:
+                    n = qs.sent.get(stream, 0)  # its own, all of them
+                elif ks and ks[-1] < lb[1]:  # all of it old enough (bisect would give len)
                     n = counts[-1]
                 else:
-                    i = bisect.bisect_right(ks, lb[1])
+                    i = bisect.bisect_left(ks, lb[1])
                     n = counts[i - 1] if i else 0
                 if n > lb[2].get(q, 0):
                     cut.setdefault(stream, {})[q] = n
@@ -483,8 +512,8 @@ class Schedule:
         if first[0] == math.inf:
             return None if self._running else "idle"
         if not self.parallel:  # one at a time: only the earliest
-            s = self.p[first[2]]
-            return self._release(first[2], s, first) if self._safe(first[2], s, first) else None
+            s = self.p[first[-1]]
+            return self._release(first[-1], s, first) if self._safe(first[-1], s, first) else None
         # Candidates in key order, up to the first key that a fixed participant blocks for
         # every candidate of every kind (past it they are all unsafe): same releases as
         # checking each one, in O(candidates before that key).
@@ -493,7 +522,7 @@ class Schedule:
         for key in heapq.merge(self._static, woken):
             if key >= stop or key[0] == math.inf:
                 break
-            pid = key[2]
+            pid = key[-1]
             s = self.p[pid]
             if key >= bounds[s.subs]:
                 continue
@@ -574,13 +603,13 @@ class Schedule:
         for q in self._woken:
             qs = self.p[q]
             if qs.host == host or any(
-                self._first_undelivered(q, qs, stream) < math.inf for stream in qs.wake_on
+                self._first_undelivered(q, qs, stream) is not None for stream in qs.wake_on
             ):
                 return None
             wakes.update(qs.wake_on)
-            bound = min(bound, (qs.wake, qs.priority, q))
+            bound = min(bound, self._wake_key(q, qs))
         for k in self._static:  # due (the least of another host)
-            if self.p[k[2]].host != host:
+            if self.p[k[-1]].host != host:
                 bound = min(bound, k)
                 break
         for k, q in self._live:  # may send (a horizon may come before the wake)
@@ -617,7 +646,7 @@ class Schedule:
             return None
         woken = [self._due(q, self.p[q]) for q in self._woken]
         first = min(self._static[:1] + woken, default=None)
-        if first is None or first[2] != pid or first[0] != t or not self._safe(pid, s, first):
+        if first is None or first[-1] != pid or first[0] != t or not self._safe(pid, s, first):
             return None
         return self._release(pid, s, first)
 
@@ -626,6 +655,7 @@ class Schedule:
         self.t = max(self.t, t)
         s.released = s.step + 1
         s.running = t
+        s.order = key
         self._index(pid)
         cut = self._cut(pid, s, key)
         for stream, per in cut.items():

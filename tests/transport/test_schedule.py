@@ -20,27 +20,27 @@ from transport.schedule import Key, Schedule, _State
 class Plain(Schedule):
     """The same decisions, computed from the definitions without any index."""
 
-    def _first_undelivered(self, pid: int, s: _State, stream: str) -> float:
-        best = math.inf
+    def _first_undelivered(self, pid: int, s: _State, stream: str) -> Key | None:
+        firsts = []
         got = s.delivered.get(stream, {})
         for q, qs in self.p.items():
             if q == pid or qs.sent.get(stream, 0) <= got.get(q, 0):
                 continue
             ks, counts = qs.history[stream]
-            best = min(best, ks[bisect.bisect_right(counts, got.get(q, 0))][0] + self._lat(stream))
-        return best
+            firsts.append(ks[bisect.bisect_right(counts, got.get(q, 0))])
+        return min(firsts, default=None)
 
     def _next_send(self, q: int, qs: _State, exclude: int) -> Key:
-        if qs.running is not None or qs.horizon is not None or not qs.wake_on:
+        if qs.running is not None or not qs.wake_on:
             return self._plain_next(q, qs)
-        best: Key = (qs.wake, qs.priority, q)
+        best: Key = self._wake_key(q, qs)
         others = [(u, us) for u, us in self.p.items() if u not in (q, exclude)]
         live = [(u, us) for u, us in others if not (us.dead or us.done)]
         for stream in qs.wake_on:
             lat = self._lat(stream)
-            first = self._first_undelivered(q, qs, stream)
-            if first < math.inf:
-                best = min(best, (max(first, self.t), qs.priority, q))
+            first = self._woken_key(q, qs, stream)
+            if first is not None:
+                best = min(best, first)
             for r, rs in live:
                 if rs.pubs is None or stream in rs.pubs:
                     if rs.wake_on and rs.horizon is None:  # may be woken early: anyone's next
@@ -48,6 +48,8 @@ class Plain(Schedule):
                     else:
                         k = self._plain_next(r, rs)
                     best = min(best, (k[0] + lat, qs.priority, q) if lat else k)
+        if qs.horizon is not None:
+            best = max(best, (qs.horizon, qs.priority, q))
         return best
 
     def _safe(self, pid: int, s: _State, key: Key) -> bool:
@@ -75,9 +77,9 @@ class Plain(Schedule):
         for key in cands:
             if key[0] == math.inf:
                 break
-            s = self.p[key[2]]
-            if self._safe(key[2], s, key):
-                return self._release(key[2], s, key)
+            s = self.p[key[-1]]
+            if self._safe(key[-1], s, key):
+                return self._release(key[-1], s, key)
             if not self.parallel:
                 break
         return None
@@ -115,8 +117,10 @@ def _start(cls: type[Schedule], seed: int, parallel: bool | None = None):
     def report(p: int, done: bool = False, gone: bool = False) -> None:
         subs, pubs, wake_on, horizon = kinds[p]
         x = state[p]
+        if horizon:  # it sends nothing before its wake; a horizon never moves back
+            x["horizon"] = max(x.get("horizon", x["wake"]), x["wake"])
         s.on_report("h", p, x["step"], x["wake"], wake_on, dict(x["sent"]), done, p % 3, gone,
-                    subs, pubs, x["wake"] if horizon else None)  # fmt: skip
+                    subs, pubs, x.get("horizon"))  # fmt: skip
 
     for p in pids:
         s.on_alive(p, True)
@@ -176,8 +180,9 @@ def test_indexed_schedule_makes_the_plain_definitions_releases(block):
 
 class FullCut(Schedule):
     """Checks every release's cut against the full cut computed from the definition: per
-    stream the participant reads (and its own), every sender's frames sent before the release
-    (latency 0) or at a time ``<= t - L``, counted from the sender's history."""
+    stream the participant reads (and its own), every sender's frames sent by a release before
+    this one in the order (latency 0) or at a time ``<= t - L``, counted from the sender's
+    history."""
 
     def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
         delta = super()._cut(pid, s, key)
@@ -187,10 +192,11 @@ class FullCut(Schedule):
                 if s.subs is not None and stream not in s.subs and q != pid:
                     continue
                 lat = self._lat(stream)
-                if q == pid or lat == 0:
+                if q == pid:
                     n = qs.sent.get(stream, 0)
-                else:
-                    n = max((c for k, c in zip(ks, counts, strict=True) if k[0] <= key[0] - lat),
+                else:  # sent by a release before this one (no latency), or by t - L
+                    n = max((c for k, c in zip(ks, counts, strict=True)
+                             if (k < key if lat == 0 else k[0] <= key[0] - lat)),
                             default=0)  # fmt: skip
                 if n:
                     full.setdefault(stream, {})[q] = n
@@ -311,28 +317,35 @@ def _drive_answers(seed: int, parallel: bool, max_reports: int = 600):
         p, x = rel.pid, state[rel.pid]
         r = random.Random(f"{seed}/{p}/{rel.step}/{rel.t}")
         x["step"] = rel.step
+        # a participant that reported a horizon (its wake) keeps it: woken before, it sends
+        # nothing (the simulator's horizon is the earliest time the mission could end)
+        quiet = kinds[p][3] and rel.t < x["horizon"]
         for stream in kinds[p][1] or ["radio", "leg"]:
-            if r.random() < 0.6:
+            if r.random() < 0.6 and not quiet:
                 x["sent"][stream] = x["sent"].get(stream, 0) + r.randint(1, 2)
         x["wake"] = rel.t + r.choice([0.0, 0.25, 0.5, 1.0, 1.5, 2.0])
         report(p, done=rel.t > 12)
     return sorted(out), "too long"
 
 
-def test_parallel_releases_are_the_one_at_a_time_releases_without_woken_participants():
+@pytest.mark.parametrize("block", range(4))
+def test_parallel_releases_are_the_one_at_a_time_releases(block):
     # With latency, every participant no one can still owe a frame runs at once; the releases
     # (who, when, which step, what cut) are those of the one-at-a-time schedule with the same
-    # latency, answered in any order: 88 random worlds with ties, priorities, horizons, streams
-    # with and without latency, participants reading or sending anything. (Participants woken
-    # by a stream are left out: with latency their due moves with the clock, and the parallel
-    # releases then differ in most worlds; see docs/transport.md.)
-    compared = 0
-    for seed in range(600):
+    # latency, answered in any order: random worlds with ties, priorities, horizons, streams
+    # with and without latency, participants reading or sending anything, robots woken by the
+    # radio and a simulator woken by legs (whose releases once came late, or with the legs of
+    # participants due after them that had already run: 176 of 264 such worlds differed).
+    compared = woken = 0
+    for seed in range(block * 150, block * 150 + 150):
         pids, lookahead, _parallel, kinds = _world(seed)
-        if not lookahead or any(kinds[p][2] for p in pids):
+        if not lookahead:
             continue
         par, par_end = _drive_answers(seed, True)
         seq, seq_end = _drive_answers(seed, False)
-        assert par_end == seq_end and par == seq, f"world {seed}"
-        compared += par_end == "finished"
-    assert compared >= 80
+        if "too long" in (par_end, seq_end):
+            continue  # cut short at a different point
+        assert par_end == seq_end == "finished" and par == seq, f"world {seed}"
+        compared += 1
+        woken += any(kinds[p][2] for p in pids)
+    assert compared >= 75 and woken >= 50, (compared, woken)
