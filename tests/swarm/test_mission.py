@@ -302,11 +302,14 @@ def test_host_groups_follow_the_placement():
 @pytest.mark.parametrize("faults", [["latency=0.5"], ["latency=1.5", "loss=0.2", "range=1.5"]])
 def test_parallel_virtual_time_gives_the_sequential_result(faults):
     # With a radio latency the clock runs robots that cannot owe each other a frame at once;
-    # in one process and across two the result is the one-at-a-time schedule's.
+    # in one process and across two the result is the one-at-a-time schedule's, made of the
+    # same number of releases (the referee's were once fewer, and varied with placement).
     spec = make_spec("case2", seed=2, faults=faults)
-    ref = assemble_result(run_mission_sync(spec, 0, parallel=False)).comparable()
-    assert _result(make_spec("case2", seed=2, faults=faults)).comparable() == ref
-    assert _result(make_spec("case2", seed=2, faults=faults), 2).comparable() == ref
+    seq = assemble_result(run_mission_sync(spec, 0, parallel=False))
+    one = _result(make_spec("case2", seed=2, faults=faults))
+    two = _result(make_spec("case2", seed=2, faults=faults), 2)
+    assert one.comparable() == seq.comparable() and two.comparable() == seq.comparable()
+    assert one.clock_events == two.clock_events == seq.clock_events
 
 
 def test_the_large_scenario_builds_with_lookahead_for_its_radio():

@@ -14,7 +14,7 @@ import random
 
 import pytest
 
-from transport.schedule import Key, Schedule, _State
+from transport.schedule import Key, Release, Schedule, _State
 
 
 class Plain(Schedule):
@@ -349,3 +349,89 @@ def test_parallel_releases_are_the_one_at_a_time_releases(block):
         compared += 1
         woken += any(kinds[p][2] for p in pids)
     assert compared >= 75 and woken >= 50, (compared, woken)
+
+
+def _joined_full(make, rows, **kw) -> Schedule:
+    """A schedule with every ``pid: (wake, wake_on, prio, subs, pubs, horizon)`` joined."""
+    s = make(set(rows), **kw)
+    for pid, (wake, on, prio, subs, pubs, horizon) in rows.items():
+        s.on_alive(pid, True)
+        s.on_report("h", pid, 0, wake, on, {}, False, prio, False, subs, pubs, horizon)
+    return s
+
+
+@pytest.mark.parametrize("make", [Schedule, Plain])
+def test_a_participant_woken_without_latency_runs_right_after_its_sender(make):
+    # 3 and 4 are due at t = 1 (priorities 5, 6); 7 (priority 1) is woken by legs. 3 sends a leg
+    # and is due again at once (a step of no duration): 7 runs next, keyed after 3's release,
+    # then 3 again (after what its release woke), then 4.
+    rows = {
+        3: (1.0, (), 5, ["radio"], ["leg"], None),
+        4: (1.0, (), 6, ["radio"], ["leg"], None),
+        7: (50.0, ("leg",), 1, ["leg"], ["radio"], None),
+    }
+    s = _joined_full(make, rows)
+    assert s.next().pid == 3
+    s.on_report("h", 3, 1, 1.0, (), {"leg": 1}, False, 5, False, ["radio"], ["leg"], None)
+    rel = s.next()
+    assert (rel.pid, rel.t, rel.cut) == (7, 1.0, {"leg": {3: 1}})
+    assert s.p[7].order == (1.0, 5, 3, 1.0, 1, 7)
+    s.on_report("h", 7, 1, 50.0, ("leg",), {"radio": 1}, False, 1, False, ["leg"], ["radio"], None)
+    rel = s.next()
+    assert (rel.pid, rel.t, rel.cut) == (3, 1.0, {"leg": {3: 1}, "radio": {7: 1}})  # and its own
+    s.on_report("h", 3, 2, 9.0, (), {"leg": 1}, False, 5, False, ["radio"], ["leg"], None)
+    assert (s.next().pid, s.p[4].order) == (4, (1.0, 6, 4))
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_a_woken_participant_is_not_given_frames_of_releases_after_it_that_ran_in_parallel(
+    parallel,
+):
+    # Robots 1 and 2 (due at 1.0 and 1.5) read only the radio (latency 1 s), so both run at
+    # once; the referee -1 (a horizon of 10 s) is woken by their legs (no latency). Answered 2
+    # first, it is still released at 1.0 with 1's leg alone, then at 1.5 with 2's: the
+    # one-at-a-time releases. (It was once released at 1.5, the clock's time, with both.)
+    rows = {
+        1: (1.0, (), 1, ["radio"], ["radio", "leg"], None),
+        2: (1.5, (), 1, ["radio"], ["radio", "leg"], None),
+        -1: (50.0, ("leg",), 0, ["leg"], ["sim"], 10.0),
+    }
+    s = _joined_full(Schedule, rows, lookahead={"radio": 1.0}, parallel=parallel)
+    robot = (1, False, ["radio"], ["radio", "leg"], None)
+    referee: list = []
+    pending = []
+    while True:
+        while isinstance(rel := s.next(), Release):
+            pending.append(rel)
+        if not pending:
+            break
+        pending.sort(key=lambda r: -r.pid)  # robot 2 answers first when both run
+        rel = pending.pop(0)
+        if rel.pid == -1:
+            referee.append((rel.t, rel.cut))
+            s.on_report("h", -1, rel.step, 50.0, ("leg",), {}, rel.t > 1.2, 0, False, ["leg"],
+                        ["sim"], 10.0)  # fmt: skip
+        else:
+            s.on_report("h", rel.pid, rel.step, 9.0, (), {"radio": 1, "leg": 1}, True, *robot)
+    assert s.max_running == (2 if parallel else 1)
+    assert referee == [(1.0, {"leg": {1: 1}}), (1.5, {"leg": {2: 1}})]
+
+
+@pytest.mark.parametrize("parallel", [True, False])
+def test_a_horizon_does_not_hide_the_next_release(parallel):
+    # 5 is woken by the radio and says it sends nothing before 1.5; released at 1.5 it sends a
+    # leg that wakes -1 and is due again at once. -1 runs next (keyed right after 5's release),
+    # then 5: with 5's bound its horizon alone, (1.5, 2, 5), -1 waited for 5 and 5 for -1.
+    rows = {
+        5: (1.5, ("radio",), 2, ["radio"], ["radio", "leg"], 1.5),
+        -1: (50.0, ("leg",), 2, ["leg"], ["sim"], None),
+    }
+    s = _joined_full(Schedule, rows, lookahead={"radio": 1.0}, parallel=parallel)
+    assert s.next().pid == 5
+    s.on_report("h", 5, 1, 1.5, ("radio",), {"leg": 1}, False, 2, False, ["radio"],
+                ["radio", "leg"], 1.5)  # fmt: skip
+    rel = s.next()
+    assert (rel.pid, rel.t, rel.cut) == (-1, 1.5, {"leg": {5: 1}})
+    s.on_report("h", -1, 1, 50.0, ("leg",), {}, False, 2, False, ["leg"], ["sim"], None)
+    rel = s.next()
+    assert (rel.pid, rel.t, s.p[5].order) == (5, 1.5, (1.5, 2, 5, math.inf, 2, 5))
