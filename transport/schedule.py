@@ -301,7 +301,14 @@ class Schedule:
         release and what it woke."""
         own = (s.wake, s.priority, pid)
         last = s.order
-        return own if last is None or own > last else (*last, math.inf, s.priority, pid)
+        if last is None or own > last:
+            return own
+        if len(last) > 3 and last[-3] == math.inf and last[-1] == pid:
+            # its n-th step of no duration in a row after a release: (..., inf, n, pid); a
+            # count, not one more (inf, priority, pid) a step, so a participant that sleeps 0
+            # in a loop keeps a key of fixed length
+            return (*last[:-2], last[-2] + 1, pid)
+        return (*last, math.inf, 1, pid)
 
     def _due(self, pid: int, s: _State) -> Key:
         best: Key = self._wake_key(pid, s)

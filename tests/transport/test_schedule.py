@@ -434,4 +434,23 @@ def test_a_horizon_does_not_hide_the_next_release(parallel):
     assert (rel.pid, rel.t, rel.cut) == (-1, 1.5, {"leg": {5: 1}})
     s.on_report("h", -1, 1, 50.0, ("leg",), {}, False, 2, False, ["leg"], ["sim"], None)
     rel = s.next()
-    assert (rel.pid, rel.t, s.p[5].order) == (5, 1.5, (1.5, 2, 5, math.inf, 2, 5))
+    assert (rel.pid, rel.t, s.p[5].order) == (5, 1.5, (1.5, 2, 5, math.inf, 1, 5))
+
+
+def test_steps_of_no_duration_in_a_row_keep_a_key_of_fixed_length():
+    # A participant that sleeps 0 in a loop: each step is keyed after the one before, by a
+    # count (a key one (inf, priority, pid) longer a step grew without bound: quadratic memory
+    # in its sends' history).
+    s = _joined_full(Schedule, {0: (1.0, (), 0, ["radio"], ["radio"], None),
+                                1: (2.0, (), 0, ["radio"], ["radio"], None)})  # fmt: skip
+    keys = []
+    for step in range(1, 2001):
+        rel = s.next()
+        assert (rel.pid, rel.t, rel.step) == (0, 1.0, step)
+        keys.append(s.p[0].order)
+        s.on_report("h", 0, step, 1.0 if step < 2000 else 5.0, (), {"radio": step}, False, 0,
+                    False, ["radio"], ["radio"], None)  # fmt: skip
+    assert keys == sorted(keys) and len(set(keys)) == len(keys)
+    assert max(len(k) for k in keys) == 6 and keys[-1] == (1.0, 0, 0, math.inf, 1999, 0)
+    rel = s.next()
+    assert (rel.pid, rel.t, rel.cut) == (1, 2.0, {"radio": {0: 2000}})
