@@ -378,11 +378,14 @@ async def _mixed(host, pid: int, seed: int, n: int, rec: dict, leave_at: int | N
                 p.publish("leg", b"%d@%d" % (pid, i))
 
 
-async def _legs_referee(host, rec: dict, end_at: float) -> None:
-    """Woken by legs: answers each batch of legs on the radio; ends the mission at ``end_at``."""
+async def _legs_referee(host, rec: dict, end_at: float, quiet: bool = False) -> None:
+    """Woken by legs: answers each batch of legs on the radio (``quiet``: answers nothing and
+    says so, a horizon at ``end_at``, as the simulator's referee); ends the mission then."""
     async with host.participant(
         keys.SIM_ID, 0, ("leg",), publishes=("radio", keys.END_STREAM)
     ) as p:
+        if quiet:
+            p.horizon = end_at
         while True:
             await p.sleep_until(end_at, wake_on=("leg",))
             legs = [(e.sender, e.seq) for e in p.take("leg")]
@@ -390,18 +393,22 @@ async def _legs_referee(host, rec: dict, end_at: float) -> None:
             if p.now() >= end_at:
                 p.publish(keys.END_STREAM, b"end")
                 return
-            if legs:
+            if legs and not quiet:
                 p.publish("radio", b"ack%d" % len(legs))
 
 
-async def _run_mixed(bus, run_id, seed: int, batch: str, placement: list[int], referee: int):
+async def _run_mixed(
+    bus, run_id, seed: int, batch: str, placement: list[int], referee: int, quiet: bool = False,
+    **coord_kw,
+):
     """Participants ``0..len(placement)-1`` on hosts ``placement[pid]``, the referee on host
-    ``referee`` (-1: none); every host in this process."""
+    ``referee`` (-1: none; ``quiet``: with a horizon, see :func:`_legs_referee`); every host in
+    this process (``coord_kw``: lookahead, parallel)."""
     n_hosts = max([*placement, referee]) + 1
     rng = keyed_rng(seed, "grant-crashes")
     leave = {pid: int(rng.integers(3, 12)) for pid in range(len(placement)) if rng.random() < 0.2}
     roster = set(range(len(placement))) | ({keys.SIM_ID} if referee >= 0 else set())
-    coord = VirtualCoordinator(bus, run_id, roster, record=True, batch=batch)
+    coord = VirtualCoordinator(bus, run_id, roster, record=True, batch=batch, **coord_kw)
     hosts = [ClockHost(bus, run_id) for _ in range(n_hosts)]
     rec: dict = {}
     tasks = [
@@ -409,7 +416,7 @@ async def _run_mixed(bus, run_id, seed: int, batch: str, placement: list[int], r
         for pid, h in enumerate(placement)
     ]
     if referee >= 0:
-        tasks.append(asyncio.ensure_future(_legs_referee(hosts[referee], rec, 14.0)))
+        tasks.append(asyncio.ensure_future(_legs_referee(hosts[referee], rec, 14.0, quiet)))
     stats = await asyncio.wait_for(coord.run(), 30)
     await _wind_down(coord, hosts, tasks)
     return stats, coord.log, rec
@@ -437,6 +444,31 @@ async def test_grants_give_the_one_at_a_time_releases(bus, run_id, seed):
     assert batched[1] == one[1] and batched[2] == one[2]
     assert batched[0]["dead"] == one[0]["dead"] and batched[0]["reason"] == one[0]["reason"]
     assert one[0]["batches"] == 0 and batched[0]["batched"] > 0, batched[0]
+
+
+@pytest.mark.parametrize("seed", range(4))
+async def test_parallel_releases_with_a_referee_woken_by_legs_are_the_one_at_a_time_ones(
+    bus, run_id, seed
+):
+    # With a radio latency, robots run at once over 1-3 hosts while a referee woken by their
+    # legs (no latency) answers on the radio, or, quiet until a horizon, lets them run ahead of
+    # it as in a mission: every participant's takes and known deaths at every wake-up, and the
+    # releases, are those of the one-at-a-time schedule with the same latency (the quiet
+    # referee was once released at the clock's latest time, with the legs of robots due after
+    # it that had already run).
+    rng = keyed_rng(seed, "parallel-placement")
+    n = int(rng.integers(4, 12))
+    hosts = int(rng.integers(1, 4))
+    placement = [int(rng.integers(hosts)) for _ in range(n)]
+    la = {"radio": [0.5, 1.0][seed % 2]}
+    kw = {"lookahead": la, "batch": "off", "quiet": seed >= 2}
+    seq = await _run_mixed(bus, run_id + "s", seed, placement=placement, referee=seed % hosts,
+                           parallel=False, **kw)  # fmt: skip
+    par = await _run_mixed(bus, run_id + "p", seed, placement=placement, referee=seed % hosts,
+                           parallel=True, **kw)  # fmt: skip
+    assert par[2] == seq[2] and sorted(par[1]) == sorted(seq[1])
+    assert par[0]["dead"] == seq[0]["dead"] and par[0]["reason"] == seq[0]["reason"]
+    assert seq[0]["max_concurrent"] == 1 and par[0]["max_concurrent"] > 1, par[0]
 
 
 async def test_lost_parts_of_a_batch_answer_come_again_whole(bus, run_id, monkeypatch):
