@@ -398,7 +398,13 @@ async def _legs_referee(host, rec: dict, end_at: float, quiet: bool = False) -> 
 
 
 async def _run_mixed(
-    bus, run_id, seed: int, batch: str, placement: list[int], referee: int, quiet: bool = False,
+    bus,
+    run_id,
+    seed: int,
+    batch: str,
+    placement: list[int],
+    referee: int,
+    quiet: bool = False,
     **coord_kw,
 ):
     """Participants ``0..len(placement)-1`` on hosts ``placement[pid]``, the referee on host
