@@ -76,10 +76,11 @@ class Schedule:
     by a frame without latency runs right after the release that sent it; one due again at its
     own last key after what that release woke); a participant released at key ``k`` receives,
     on a stream of latency 0, every frame sent by a release before ``k``, and on a stream of
-    latency ``L > 0`` (``lookahead``), every frame sent at a time ``<= t - L``. With no latency this is the one-at-a-time schedule of a reference
-    heap; with ``L > 0`` participants whose events lie within ``L`` of each other do not depend
-    on each other, so :meth:`next` releases every participant that is *safe*: no other
-    participant can still send it a frame it is owed (conservative lookahead).
+    latency ``L > 0`` (``lookahead``), every frame sent at a time ``<= t - L``. With no latency
+    this is the one-at-a-time schedule of a reference heap; with ``L > 0`` participants whose
+    events lie within ``L`` of each other do not depend on each other, so :meth:`next` releases
+    every participant that is *safe*: no other participant can still send it a frame it is owed
+    (conservative lookahead).
 
     Args:
         roster: the participant ids to wait for.
