@@ -20,8 +20,9 @@ Key = tuple
 """``(time, priority, pid)``: the order of events (SimPy's ``(time, priority, counter)``). A
 participant woken by a frame without latency whose own key is below its sender's release is
 keyed right after that release: the release's key followed by its own (``(t, 5, 3, t, 1, 7)``
-sorts after ``(t, 5, 3)`` and before anything after it), so keys give the order releases are
-made in, however many run at once."""
+sorts after ``(t, 5, 3)`` and before anything after it); a participant's ``n``-th step of no
+duration in a row after a release is keyed by that release followed by ``(inf, n, pid)``. So
+keys give the order releases are made in, however many run at once."""
 _START = -(2**62)  # priority of what was sent before any release (at start)
 CHANGES_KEPT = 1 << 16
 """Sent-count rises :attr:`Schedule.changes` keeps at least (it holds at most twice as many)."""
@@ -472,9 +473,9 @@ class Schedule:
         100 robots: half the entries; the simulator's releases ~1 % of them)."""
         cut: dict[str, dict[int, int]] = {}
         subs = s.subs
-        # per stream: whether it has latency, the key a frame's release must be below to be in
-        # the cut, and what pid was given of each sender so far
-        bounds: dict[str, tuple[float, Key, dict[int, int]]] = {}
+        # per stream: the key a frame's release must be below to be in the cut, and what pid
+        # was given of each sender so far
+        bounds: dict[str, tuple[Key, dict[int, int]]] = {}
         for q, qs in self.p.items():
             for stream, (ks, counts) in qs.history.items():
                 if subs is not None and stream not in subs and q != pid:
@@ -486,15 +487,16 @@ class Schedule:
                     # order; with lookahead a participant after it may have run already); with
                     # latency L, every frame sent at a time <= t - L
                     below = key if lat == 0 else (key[0] - lat, math.inf, math.inf)
-                    lb = bounds[stream] = (lat, below, s.delivered.get(stream, {}))
-                if q == pid:
-                    n = qs.sent.get(stream, 0)  # its own, all of them
-                elif ks and ks[-1] < lb[1]:  # all of it old enough (bisect would give len)
+                    lb = bounds[stream] = (below, s.delivered.get(stream, {}))
+                got = lb[1].get(q, 0)
+                if counts[-1] <= got:
+                    continue  # nothing it was not given already (most senders, most releases)
+                if q == pid or ks[-1] < lb[0]:  # its own, or all of it old enough
                     n = counts[-1]
                 else:
-                    i = bisect.bisect_left(ks, lb[1])
+                    i = bisect.bisect_left(ks, lb[0])
                     n = counts[i - 1] if i else 0
-                if n > lb[2].get(q, 0):
+                if n > got:
                     cut.setdefault(stream, {})[q] = n
         return cut
 
