@@ -18,6 +18,7 @@ It is a clock participant (id -1, priority 0): at equal virtual times it acts be
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 from dataclasses import dataclass, field
@@ -141,6 +142,12 @@ class Simulator:
         self.snapshot_grid = int(snapshot_grid)
         self.snapshots: dict[float, dict[int, KnowledgeReply]] = {}
         self._truth_grids: dict[tuple[int, int], np.ndarray] = {}
+        # Every robot's earliest possible hit (:meth:`horizon`), kept as a heap of
+        # (bound, robot) pruned lazily: an entry counts while it is its robot's current bound
+        # and the robot is alive and stops after it. Filled at the first horizon.
+        self._bound_of: dict[int, float] = {}
+        self._bounds: list[tuple[float, int]] = []
+        self._bounds_filed = False
 
     # -- the field ---------------------------------------------------------------------------
 
@@ -197,6 +204,7 @@ class Simulator:
             # source's epsilon-disc sooner than the straight line allows.
             gap = max(0.0, float(np.linalg.norm(seg.end - self.source)) - self.eps)
             track.earliest_hit = hit if hit is not None else seg.t1 + gap / self.speed
+            self._file_bound(leg.sender, track.earliest_hit)
             if hit is not None and (hit, leg.sender) < (self.t_hit, self.hit_robot or 0):
                 self.t_hit, self.hit_robot = hit, leg.sender
 
@@ -213,21 +221,45 @@ class Simulator:
     def horizon(self, pending: list[float]) -> float:
         """The earliest time the referee could end the mission or take a snapshot: robots
         drive at speed V, so none can reach the source before the straight-line bound from
-        where its last leg ends (its first hit, if that leg has one). The clock may run robots
-        in parallel up to here (lookahead)."""
-        robots = self.scenario.robots
+        where its last leg ends (its first hit, if that leg has one), and none after it stops
+        (a scheduled crash, a death). The clock may run robots in parallel up to here
+        (lookahead).
+
+        Amortised O(log robots) a call (a heap of the robots' bounds, filed as legs come in):
+        a loop over every robot at every wake-up cost the referee O(robots) per leg time, the
+        most of its time at 1000 robots after the schedule's own costs.
+        """
         bound = min(self.t_hit, self.t_max, pending[0] if pending else math.inf)
+        if not self._bounds_filed:
+            self._file_start_bounds()
+        heap, lost = self._bounds, self.p.lost
+        while heap:
+            b, robot = heap[0]
+            if b != self._bound_of[robot] or robot in lost or b >= self.stop_time(robot):
+                heapq.heappop(heap)  # stale, or a robot that stops before it could hit
+                continue
+            return min(bound, b)
+        return bound
+
+    def _file_start_bounds(self) -> None:
+        """File the bound of every robot without a leg yet: from its start position."""
+        self._bounds_filed = True
+        robots = self.scenario.robots
         for robot in range(robots.count):
             track = self.tracks.get(robot)
-            if self.stop_time(robot) < math.inf or robot in self.p.lost:
-                continue  # a dead robot sends nothing more
             if track is not None and track.legs:
-                bound = min(bound, track.earliest_hit)
+                b = track.earliest_hit
             else:
                 start = np.asarray(robots.start_of(robot), dtype=float)
-                gap = max(0.0, float(np.linalg.norm(start - self.source)) - self.eps)
-                bound = min(bound, gap / self.speed)
-        return bound
+                b = max(0.0, float(np.linalg.norm(start - self.source)) - self.eps) / self.speed
+            self._file_bound(robot, b)
+
+    def _file_bound(self, robot: int, bound: float) -> None:
+        if not self._bounds_filed:
+            return  # the first horizon files every robot's bound
+        if self._bound_of.get(robot) != bound:
+            self._bound_of[robot] = bound
+            heapq.heappush(self._bounds, (bound, robot))
 
     async def run(self) -> MissionEnd:
         """Referee until the mission ends; publishes and returns the MissionEnd."""

@@ -12,6 +12,8 @@ import heapq
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from transport import keys
 
 __all__ = ["Key", "Release", "Schedule"]
@@ -50,6 +52,8 @@ class _State:
     delivered: dict[str, dict[int, int]] = field(default_factory=dict)
     # Per stream: (key of the release, count after it) of its own sends, in order.
     history: dict[str, tuple[list[Key], list[int]]] = field(default_factory=dict)
+    # Per stream: ``delivered`` as an array by sender column (:attr:`Schedule.col`).
+    got: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,6 +107,14 @@ class Schedule:
         self.log: list[tuple[float, int]] | None = [] if record else None
         self.roster = frozenset(int(p) for p in roster)
         self.p: dict[int, _State] = {pid: _State() for pid in self.roster}
+        # Per stream, by sender column: the sender's sent count and the time of the release
+        # that sent its last frame (what a cut needs of every sender, as arrays: a cut
+        # compares every sender, and with a broadcast radio nearly every sender is new at
+        # every release).
+        self.col = {pid: i for i, pid in enumerate(sorted(self.roster))}
+        self._ids = np.array(sorted(self.roster), dtype=np.int64)
+        self._last_n: dict[str, np.ndarray] = {}
+        self._last_t: dict[str, np.ndarray] = {}
         self.t = 0.0
         self.started = False
         self.totals: dict[str, int] = {}
@@ -197,6 +209,13 @@ class Schedule:
                     at = ks[-1]  # a repeated report of sends already keyed: keep their key
                 ks.append(at)
                 counts.append(n)
+                last_n = self._last_n.get(stream)
+                if last_n is None:
+                    last_n = self._last_n[stream] = np.zeros(len(self.col), np.int64)
+                    self._last_t[stream] = np.full(len(self.col), -math.inf)
+                i = self.col[pid]
+                last_n[i] = n
+                self._last_t[stream][i] = ks[-1][0]
                 for r, pend in self._pend_by.get(stream, ()):
                     if r != pid:
                         self._owe(r, pid, stream, pend)
@@ -470,34 +489,49 @@ class Schedule:
         """What ``pid`` is owed at ``key`` beyond what its earlier releases gave it: per stream,
         the senders whose owed frame count grew since then, with that count. Senders with
         nothing new are left out: a release lists what changed, not every sender (case 4 at
-        100 robots: half the entries; the simulator's releases ~1 % of them)."""
+        100 robots: half the entries; the simulator's releases ~1 % of them).
+
+        Per stream, every sender is compared at once on arrays (its sent count, the time of
+        the release that sent its last frame, what ``pid`` was given): a sender whose last
+        frame is old enough is owed all of it; only one that sent around this release's time
+        is looked up in its history (a loop over every sender cost the coordinator ~2 ms a
+        release at 1000 robots, most of its time).
+        """
         cut: dict[str, dict[int, int]] = {}
         subs = s.subs
-        # per stream: the key a frame's release must be below to be in the cut, and what pid
-        # was given of each sender so far
-        bounds: dict[str, tuple[Key, dict[int, int]]] = {}
-        for q, qs in self.p.items():
-            for stream, (ks, counts) in qs.history.items():
-                if subs is not None and stream not in subs and q != pid:
+        me = self.col[pid]
+        for stream, last_n in self._last_n.items():
+            got = s.got.get(stream)
+            fresh = np.flatnonzero(last_n > got) if got is not None else np.flatnonzero(last_n)
+            if not fresh.size:
+                continue  # nothing it was not given already
+            if subs is not None and stream not in subs:  # only its own frames
+                if last_n[me] > (got[me] if got is not None else 0):
+                    cut[stream] = {pid: int(last_n[me])}
+                continue
+            lat = self._lat(stream)
+            # without latency, every frame of a release before this one (keys are the order;
+            # with lookahead a participant after it may have run already); with latency L,
+            # every frame sent at a time <= t - L
+            below = key if lat == 0 else (key[0] - lat, math.inf, math.inf)
+            last_t = self._last_t[stream][fresh]
+            old = last_t < key[0] if lat == 0 else last_t <= below[0]
+            n = last_n[fresh]
+            recent = fresh[~old]
+            if recent.size:  # sent around this release's time: counted from the history
+                n = n.copy()
+                for j in np.flatnonzero(~old).tolist():
+                    q = int(self._ids[fresh[j]])
+                    if q == pid:
+                        continue  # its own: all of them
+                    ks, counts = self.p[q].history[stream]
+                    i = bisect.bisect_left(ks, below)
+                    n[j] = counts[i - 1] if i else 0
+                keep = n > got[fresh] if got is not None else n > 0
+                fresh, n = fresh[keep], n[keep]
+                if not fresh.size:
                     continue
-                lb = bounds.get(stream)
-                if lb is None:
-                    lat = self._lat(stream)
-                    # without latency, every frame of a release before this one (keys are the
-                    # order; with lookahead a participant after it may have run already); with
-                    # latency L, every frame sent at a time <= t - L
-                    below = key if lat == 0 else (key[0] - lat, math.inf, math.inf)
-                    lb = bounds[stream] = (below, s.delivered.get(stream, {}))
-                got = lb[1].get(q, 0)
-                if counts[-1] <= got:
-                    continue  # nothing it was not given already (most senders, most releases)
-                if q == pid or ks[-1] < lb[0]:  # its own, or all of it old enough
-                    n = counts[-1]
-                else:
-                    i = bisect.bisect_left(ks, lb[0])
-                    n = counts[i - 1] if i else 0
-                if n > got:
-                    cut.setdefault(stream, {})[q] = n
+            cut[stream] = dict(zip(self._ids[fresh].tolist(), n.tolist(), strict=True))
         return cut
 
     def frontier(self) -> float:
@@ -671,6 +705,11 @@ class Schedule:
         cut = self._cut(pid, s, key)
         for stream, per in cut.items():
             s.delivered.setdefault(stream, {}).update(per)
+            got = s.got.get(stream)
+            if got is None:
+                got = s.got[stream] = np.zeros(len(self.col), np.int64)
+            cols = np.fromiter(map(self.col.__getitem__, per), np.int64, len(per))
+            got[cols] = np.fromiter(per.values(), np.int64, len(per))
         self.events += 1
         running = len(self._running)
         self.max_running = max(self.max_running, running)
