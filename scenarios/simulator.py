@@ -225,9 +225,8 @@ class Simulator:
         (a scheduled crash, a death). The clock may run robots in parallel up to here
         (lookahead).
 
-        Amortised O(log robots) a call (a heap of the robots' bounds, filed as legs come in):
-        a loop over every robot at every wake-up cost the referee O(robots) per leg time, the
-        most of its time at 1000 robots after the schedule's own costs.
+        Amortised O(log robots) a call: a heap of the robots' bounds, filed as legs come in
+        (a loop over every robot at every wake-up made the referee O(robots) a leg time).
         """
         bound = min(self.t_hit, self.t_max, pending[0] if pending else math.inf)
         if not self._bounds_filed:

@@ -494,8 +494,8 @@ class Schedule:
         Per stream, every sender is compared at once on arrays (its sent count, the time of
         the release that sent its last frame, what ``pid`` was given): a sender whose last
         frame is old enough is owed all of it; only one that sent around this release's time
-        is looked up in its history (a loop over every sender cost the coordinator ~2 ms a
-        release at 1000 robots, most of its time).
+        is looked up in its history (with a loop over every sender, the cut was the
+        coordinator's largest cost: ``large`` at 300 robots, docs/performance.md Round 8).
         """
         cut: dict[str, dict[int, int]] = {}
         subs = s.subs
