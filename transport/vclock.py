@@ -49,6 +49,10 @@ __all__ = ["Release", "Schedule", "VirtualCoordinator"]  # Release, Schedule: tr
 
 log = logging.getLogger(__name__)
 
+RESEND_MAX = 8
+"""The longest wait before repeating an unanswered release, in ``resend_s``: a lost release
+costs at most this much more, a long step this many fewer repeats."""
+
 
 @dataclass(slots=True)
 class _Grant:
@@ -63,6 +67,18 @@ class _Grant:
     next: int = 0
 
 
+@dataclass(slots=True)
+class _Sent:
+    """A participant's outstanding release: repeated at ``due`` until it is answered, each
+    repeat waiting twice as long as the one before (up to ``RESEND_MAX`` × ``resend_s``)."""
+
+    rel: Release
+    msg: dict
+    due: float
+    wait: float
+    data: bytes | None = None  # the message packed, once it has gone to another process
+
+
 class VirtualCoordinator:
     """Runs the virtual clock of one mission over the bus.
 
@@ -70,7 +86,9 @@ class VirtualCoordinator:
         bus: the coordinator's bus (typically the hub's, next to the simulator).
         run: the run id.
         roster: the participant ids to wait for; others are ignored (no late joiners).
-        resend_s: after this long without progress, repeat the last release / ask for reports.
+        resend_s: after this long without progress, repeat the last release / ask for reports
+            (a release still unanswered is repeated after twice as long each time, up to
+            ``RESEND_MAX`` × ``resend_s``: a step may run for seconds in a busy process).
         record: keep the release trace ``[(t, pid), ...]`` in :attr:`log`.
         grace_s: how long a participant's token may be gone before it is dead
             (``transport.presence``): a hub restart makes tokens vanish and come back.
@@ -114,8 +132,8 @@ class VirtualCoordinator:
         self.resend_s = resend_s
         self.ended: asyncio.Future = asyncio.get_running_loop().create_future()
         self._ctl: dict[str, object] = {}
-        # outstanding releases: the release, when sent, the message
-        self._last: dict[int, tuple[Release, float, dict]] = {}
+        self._last: dict[int, _Sent] = {}  # outstanding releases, by participant
+        self.resent = 0  # releases repeated (lost, or a step still running)
         self._g = 0  # grants made
         self._grants: dict[str, _Grant] = {}  # outstanding, by host
         self._told: dict[str, int] = {}  # host -> index into schedule.changes it was told to
@@ -357,8 +375,9 @@ class VirtualCoordinator:
         local = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(rel.host)
         if self.batch == "all" or (self.batch == "remote" and local is None):
             self._add_grant(rel, msg)
-        self._last[rel.pid] = (rel, time.perf_counter(), msg)
-        self._put(rel.host, msg)
+        sent = _Sent(rel, msg, time.perf_counter() + self.resend_s, self.resend_s)
+        self._last[rel.pid] = sent
+        self._put(rel.host, msg, sent)
 
     def _add_grant(self, rel: Release, msg: dict) -> None:
         sch = self.schedule
@@ -376,11 +395,17 @@ class VirtualCoordinator:
         msg.update(g=self._g, bound=list(bound), wakes=list(wakes), tot=tot)
         self._grants[host] = _Grant(self._g, rel.pid, rel.step, msg, time.perf_counter())
 
-    def _put(self, host_id: str, msg: dict) -> None:
+    def _put(self, host_id: str, msg: dict, sent: _Sent | None = None) -> None:
         host = self.bus.local.get(("vclock-hosts", self.run_id), {}).get(host_id)
         if host is not None:  # same process: skip Zenoh
             asyncio.get_running_loop().call_soon(host._on_ctl_msg, msg)
             return
+        if sent is not None:  # packed once: a repeat sends the same bytes
+            if sent.data is None:
+                sent.data = msgpack.packb(msg)
+            data = sent.data
+        else:
+            data = msgpack.packb(msg)
         pub = self._ctl.get(host_id)
         if pub is None:
             pub = self.bus.publisher(
@@ -388,7 +413,7 @@ class VirtualCoordinator:
             )
             self._ctl[host_id] = pub
             self._owned.append(pub)
-        pub.put(msgpack.packb(msg))
+        pub.put(data)
 
     async def _tick(self) -> None:
         while not self.ended.done():
@@ -400,11 +425,17 @@ class VirtualCoordinator:
             now = time.perf_counter()
             for pid in sch.running():
                 last = self._last.get(pid)
-                stale = last is not None and now - last[1] > self.resend_s
-                if stale and last[0].step == sch.p[pid].released and "g" not in last[2]:
-                    # lost, or a slow gate (the host ignores duplicates)
-                    self._last[pid] = (last[0], now, last[2])
-                    self._put(last[0].host, last[2])
+                if last is None or now < last.due or "g" in last.msg:
+                    continue
+                if last.rel.step == sch.p[pid].released:
+                    # lost, a slow gate or a long step (the host ignores duplicates): repeated
+                    # after twice as long each time (at 1000 robots a process runs hundreds of
+                    # released steps in turn, and repeating each every resend_s took 40 % of
+                    # the coordinator's time, and the hosts' time to decode the repeats)
+                    last.wait = min(2.0 * last.wait, RESEND_MAX * self.resend_s)
+                    last.due = now + last.wait
+                    self.resent += 1
+                    self._put(last.rel.host, last.msg, last)
             for host, grant in list(self._grants.items()):
                 if now - grant.t_last > self.resend_s:
                     # lost, a slow step, or a lost part of the answer (then it comes whole)
@@ -433,5 +464,6 @@ class VirtualCoordinator:
             "finished": sorted(p for p, s in sch.p.items() if s.done),
             "batches": self.batches,
             "batched": self.batched,
+            "resent": self.resent,
         }
         self.ended.set_result(stats)

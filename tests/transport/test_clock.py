@@ -18,7 +18,7 @@ from transport.clock import Envelope, MissionOver, WallClock, frame, unframe
 from transport.clock_host import ClockHost
 from transport.errors import ClockError
 from transport.rng import keyed_rng
-from transport.vclock import Schedule, VirtualCoordinator
+from transport.vclock import RESEND_MAX, Schedule, VirtualCoordinator
 
 SEED, N_WAKES = 7, 25
 
@@ -164,6 +164,50 @@ async def test_a_release_delivered_twice_in_a_row_changes_nothing(bus, run_id, m
     monkeypatch.setattr(ClockHost, "_on_ctl_msg", twice)
     pids = list(range(6))
     _, log, takes = await _run_local(bus, run_id, pids, hosts=2)
+    assert (log, takes) == reference(pids, SEED, N_WAKES)
+
+
+async def test_a_long_step_is_repeated_ever_less_often(bus, run_id):
+    """A release that stays unanswered is repeated after resend_s, then after twice as long
+    each time up to RESEND_MAX × resend_s: a step of 1.2 s with resend_s 0.05 gets 4 to 6
+    repeats (24 at a fixed period), and the trace is the reference heap's."""
+    coord = VirtualCoordinator(bus, run_id, {0, 1}, record=True, resend_s=0.05)
+    host = ClockHost(bus, run_id)
+    assert RESEND_MAX * 0.05 <= 0.4  # the waits: 0.05, 0.1, 0.2, 0.4, 0.4, ...
+
+    async def slow(pid: int) -> None:
+        async with host.participant(pid, 0, streams=("radio",), publishes=("radio",)) as p:
+            await p.sleep_until(1.0 + pid)
+            if pid == 0:
+                await asyncio.sleep(1.2)  # a long step: the clock waits for it
+            p.publish("radio", b"x")
+            await p.sleep_until(5.0)
+
+    tasks = [asyncio.ensure_future(slow(p)) for p in (0, 1)]
+    stats = await asyncio.wait_for(coord.run(), 30)
+    await asyncio.gather(*tasks)
+    await host.close()
+    await coord.close()
+    assert stats["reason"] == "finished" and coord.log == [(1.0, 0), (2.0, 1), (5.0, 0), (5.0, 1)]
+    assert 4 <= stats["resent"] <= 6, stats["resent"]
+
+
+async def test_a_lost_release_is_repeated_until_it_arrives(bus, run_id, monkeypatch):
+    # The first two releases a host receives are lost (a hub outage): the coordinator repeats
+    # them, and the run is the reference heap's.
+    original = ClockHost._on_ctl_msg
+    lost: list[int] = []
+
+    def lossy(self, msg):
+        if "pid" in msg and len(lost) < 2:
+            lost.append(msg["pid"])
+            return
+        original(self, msg)
+
+    monkeypatch.setattr(ClockHost, "_on_ctl_msg", lossy)
+    pids = list(range(4))
+    stats, log, takes = await _run_local(bus, run_id, pids, resend_s=0.05)
+    assert len(lost) == 2 and stats["resent"] >= 2
     assert (log, takes) == reference(pids, SEED, N_WAKES)
 
 
