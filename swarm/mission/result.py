@@ -121,7 +121,8 @@ def provenance(spec: MissionSpec, command: Sequence[str] | None = None) -> dict[
         ``command`` (or None), ``params`` (the policy's parameters in effect: the scenario's
         ``[policy.params]`` over the policy's defaults), ``scenario_sha256`` (of the canonical
         TOML of the scenario as run, :func:`scenarios.dumps_scenario`; None if it has no TOML
-        form), ``version``, ``git_commit`` and ``git_dirty`` (None outside a git checkout).
+        form), ``version``, ``git_commit`` and ``git_dirty`` (None outside a git checkout), and
+        ``platform`` (:func:`platform_info`).
     """
     from agents.policies import get_policy
     from scenarios import dumps_scenario
@@ -140,6 +141,50 @@ def provenance(spec: MissionSpec, command: Sequence[str] | None = None) -> dict[
         "version": package_version(),
         "git_commit": revision["commit"] if revision else None,
         "git_dirty": revision["dirty"] if revision else None,
+        "platform": platform_info(),
+    }
+
+
+def platform_info() -> dict[str, Any]:
+    """What the floating point of a mission depends on beyond the code: the Python, numpy and
+    scipy versions, the BLAS libraries loaded (their kernels are chosen by CPU), the CPU model
+    and architecture.
+
+    A seeded mission repeats exactly on one machine; on another, a BLAS kernel chosen for its
+    CPU (or other library versions) may round differently in the last bit, and a mission of
+    tens of thousands of decisions can then take another turn (docs/performance.md Round 8:
+    ``large`` at 1000 robots gave one result on this session's machine for two commits and
+    another in earlier sessions, whose platforms were not recorded). Two results that differ
+    can be told apart by this.
+    """
+    import platform
+
+    import scipy
+    from threadpoolctl import threadpool_info
+
+    cpu = platform.processor() or None
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            names = [ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")]
+        cpu = names[0] if names else cpu
+    except OSError:
+        pass
+    blas = [
+        {
+            "api": i.get("internal_api"),
+            "version": i.get("version"),
+            "kernels": i.get("architecture"),
+        }
+        for i in threadpool_info()
+        if i.get("user_api") == "blas"
+    ]
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "blas": blas,
+        "cpu": cpu,
+        "machine": platform.machine(),
     }
 
 

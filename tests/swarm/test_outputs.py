@@ -52,6 +52,10 @@ def test_result_records_its_provenance_and_the_folder_its_scenario(tmp_path: Pat
     assert prov["scenario_sha256"] == hashlib.sha256(text.encode()).hexdigest()
     assert prov["version"] == stored["version"]
     assert prov["git_commit"] is None or len(prov["git_commit"]) == 40
+    # what the floating point depends on beyond the code (the BLAS kernels chosen by CPU)
+    plat = prov["platform"]
+    assert plat["python"].count(".") == 2 and plat["numpy"] and plat["scipy"] and plat["machine"]
+    assert plat["blas"] and all(b["api"] and b["version"] for b in plat["blas"])
     # The folder's scenario is the one that ran: run it again, get the same mission.
     again = run_cli("run", str(out / "scenario.toml"), "--json", "--quiet")
     assert again.returncode == 0, again.stderr
