@@ -430,8 +430,8 @@ class VirtualCoordinator:
                 if last.rel.step == sch.p[pid].released:
                     # lost, a slow gate or a long step (the host ignores duplicates): repeated
                     # after twice as long each time (at 1000 robots a process runs hundreds of
-                    # released steps in turn, and repeating each every resend_s took 40 % of
-                    # the coordinator's time, and the hosts' time to decode the repeats)
+                    # released steps in turn: repeating each every resend_s took 40 % of the
+                    # samples of the coordinator's main thread, docs/performance.md Round 8)
                     last.wait = min(2.0 * last.wait, RESEND_MAX * self.resend_s)
                     last.due = now + last.wait
                     self.resent += 1
