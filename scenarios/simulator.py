@@ -202,8 +202,7 @@ class Simulator:
             hit = first_hit_time(seg.start, seg.end, seg.t0, seg.t1, self.source, self.eps)
             # After this leg the robot drives at speed V from its end: it cannot reach the
             # source's epsilon-disc sooner than the straight line allows.
-            gap = max(0.0, float(np.linalg.norm(seg.end - self.source)) - self.eps)
-            track.earliest_hit = hit if hit is not None else seg.t1 + gap / self.speed
+            track.earliest_hit = hit if hit is not None else seg.t1 + self._reach_s(seg.end)
             self._file_bound(leg.sender, track.earliest_hit)
             if hit is not None and (hit, leg.sender) < (self.t_hit, self.hit_robot or 0):
                 self.t_hit, self.hit_robot = hit, leg.sender
@@ -249,9 +248,12 @@ class Simulator:
             if track is not None and track.legs:
                 b = track.earliest_hit
             else:
-                start = np.asarray(robots.start_of(robot), dtype=float)
-                b = max(0.0, float(np.linalg.norm(start - self.source)) - self.eps) / self.speed
+                b = self._reach_s(np.asarray(robots.start_of(robot), dtype=float))
             self._file_bound(robot, b)
+
+    def _reach_s(self, point: np.ndarray) -> float:
+        """The least time a robot at ``point`` needs to come within epsilon of the source."""
+        return max(0.0, float(np.linalg.norm(point - self.source)) - self.eps) / self.speed
 
     def _file_bound(self, robot: int, bound: float) -> None:
         if not self._bounds_filed:

@@ -502,13 +502,13 @@ class Schedule:
         me = self.col[pid]
         for stream, last_n in self._last_n.items():
             got = s.got.get(stream)
-            fresh = np.flatnonzero(last_n > got) if got is not None else np.flatnonzero(last_n)
-            if not fresh.size:
-                continue  # nothing it was not given already
             if subs is not None and stream not in subs:  # only its own frames
                 if last_n[me] > (got[me] if got is not None else 0):
                     cut[stream] = {pid: int(last_n[me])}
                 continue
+            fresh = np.flatnonzero(last_n > got) if got is not None else np.flatnonzero(last_n)
+            if not fresh.size:
+                continue  # nothing it was not given already
             lat = self._lat(stream)
             # without latency, every frame of a release before this one (keys are the order;
             # with lookahead a participant after it may have run already); with latency L,
@@ -517,10 +517,10 @@ class Schedule:
             last_t = self._last_t[stream][fresh]
             old = last_t < key[0] if lat == 0 else last_t <= below[0]
             n = last_n[fresh]
-            recent = fresh[~old]
+            recent = np.flatnonzero(~old)
             if recent.size:  # sent around this release's time: counted from the history
                 n = n.copy()
-                for j in np.flatnonzero(~old).tolist():
+                for j in recent.tolist():
                     q = int(self._ids[fresh[j]])
                     if q == pid:
                         continue  # its own: all of them
