@@ -485,11 +485,12 @@ class Schedule:
         lat = self._lat(stream)
         return (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0])
 
-    def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
-        """What ``pid`` is owed at ``key`` beyond what its earlier releases gave it: per stream,
-        the senders whose owed frame count grew since then, with that count. Senders with
-        nothing new are left out: a release lists what changed, not every sender (case 4 at
-        100 robots: half the entries; the simulator's releases ~1 % of them).
+    def _give(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
+        """What ``pid`` is owed at ``key`` beyond what its earlier releases gave it, recorded as
+        given (``s.delivered`` and ``s.got``): per stream, the senders whose owed frame count
+        grew since then, with that count. Senders with nothing new are left out: a release
+        lists what changed, not every sender (case 4 at 100 robots: half the entries; the
+        simulator's releases ~1 % of them).
 
         Per stream, every sender is compared at once on arrays (its sent count, the time of
         the release that sent its last frame, what ``pid`` was given): a sender whose last
@@ -502,11 +503,16 @@ class Schedule:
         me = self.col[pid]
         for stream, last_n in self._last_n.items():
             got = s.got.get(stream)
+            if got is None:
+                got = s.got[stream] = np.zeros(len(self.col), np.int64)
             if subs is not None and stream not in subs:  # only its own frames
-                if last_n[me] > (got[me] if got is not None else 0):
-                    cut[stream] = {pid: int(last_n[me])}
+                n = int(last_n[me])
+                if n > got[me]:
+                    cut[stream] = {pid: n}
+                    got[me] = n
+                    s.delivered.setdefault(stream, {})[pid] = n
                 continue
-            fresh = np.flatnonzero(last_n > got) if got is not None else np.flatnonzero(last_n)
+            fresh = np.flatnonzero(last_n > got)
             if not fresh.size:
                 continue  # nothing it was not given already
             lat = self._lat(stream)
@@ -515,23 +521,23 @@ class Schedule:
             # every frame sent at a time <= t - L
             below = key if lat == 0 else (key[0] - lat, math.inf, math.inf)
             last_t = self._last_t[stream][fresh]
-            old = last_t < key[0] if lat == 0 else last_t <= below[0]
+            recent = np.flatnonzero(last_t >= key[0] if lat == 0 else last_t > below[0])
             n = last_n[fresh]
-            recent = np.flatnonzero(~old)
             if recent.size:  # sent around this release's time: counted from the history
                 n = n.copy()
-                for j in recent.tolist():
-                    q = int(self._ids[fresh[j]])
+                for j, q in zip(recent.tolist(), self._ids[fresh[recent]].tolist(), strict=True):
                     if q == pid:
                         continue  # its own: all of them
                     ks, counts = self.p[q].history[stream]
                     i = bisect.bisect_left(ks, below)
                     n[j] = counts[i - 1] if i else 0
-                keep = n > got[fresh] if got is not None else n > 0
+                keep = n > got[fresh]
                 fresh, n = fresh[keep], n[keep]
                 if not fresh.size:
                     continue
-            cut[stream] = dict(zip(self._ids[fresh].tolist(), n.tolist(), strict=True))
+            got[fresh] = n
+            per = cut[stream] = dict(zip(self._ids[fresh].tolist(), n.tolist(), strict=True))
+            s.delivered.setdefault(stream, {}).update(per)
         return cut
 
     def frontier(self) -> float:
@@ -702,14 +708,7 @@ class Schedule:
         s.running = t
         s.order = key
         self._index(pid)
-        cut = self._cut(pid, s, key)
-        for stream, per in cut.items():
-            s.delivered.setdefault(stream, {}).update(per)
-            got = s.got.get(stream)
-            if got is None:
-                got = s.got[stream] = np.zeros(len(self.col), np.int64)
-            cols = np.fromiter(map(self.col.__getitem__, per), np.int64, len(per))
-            got[cols] = np.fromiter(per.values(), np.int64, len(per))
+        cut = self._give(pid, s, key)
         self.events += 1
         running = len(self._running)
         self.max_running = max(self.max_running, running)

@@ -184,8 +184,9 @@ class FullCut(Schedule):
     this one in the order (latency 0) or at a time ``<= t - L``, counted from the sender's
     history."""
 
-    def _cut(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
-        delta = super()._cut(pid, s, key)
+    def _give(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
+        given = {st: dict(per) for st, per in s.delivered.items()}
+        delta = super()._give(pid, s, key)
         full: dict[str, dict[int, int]] = {}
         for q, qs in self.p.items():
             for stream, (ks, counts) in qs.history.items():
@@ -200,7 +201,6 @@ class FullCut(Schedule):
                             default=0)  # fmt: skip
                 if n:
                     full.setdefault(stream, {})[q] = n
-        given = {st: dict(per) for st, per in s.delivered.items()}
         for stream, per in full.items():
             for q, n in per.items():
                 before = given.get(stream, {}).get(q, 0)
@@ -208,6 +208,13 @@ class FullCut(Schedule):
                 # listed exactly when it grew, with the full count
                 assert delta.get(stream, {}).get(q) == (n if n > before else None)
         assert all(q in full.get(st, {}) for st, per in delta.items() for q in per)
+        # recorded as given, and the arrays mirror the dicts
+        for stream, per in delta.items():
+            given.setdefault(stream, {}).update(per)
+        assert s.delivered == given
+        for stream, got in s.got.items():
+            per = s.delivered.get(stream, {})
+            assert got.tolist() == [per.get(q, 0) for q in self._ids.tolist()], (pid, stream)
         type(self).checked += 1
         return delta
 
