@@ -135,8 +135,6 @@ class ClockHost:
         self._subscribed: set[str] = set()
         # Releases waiting for their frames, by participant (several at once with lookahead).
         self._gates: dict[int, _Gate] = {}
-        # (stream, sender) whose frames some gate delivered since the last forgetting pass
-        self._to_forget: set[tuple[str, int]] = set()
         self._gates_since_forget = 0
         self._refetch: asyncio.Task | None = None
         self._announce: asyncio.Task | None = None
@@ -443,10 +441,9 @@ class ClockHost:
         not arrived."""
         missing = []
         for s in p.streams:
-            for sender, n in cut.get(s, {}).items():
-                have = self.store.have(s, sender)
-                if sender != p.pid and have < n:
-                    missing.append((s, sender, have, n))
+            owed = cut.get(s)
+            if owed:
+                missing.extend((s, q, have, n) for q, have, n in self.store.missing(s, owed, p.pid))
         return missing
 
     def _try_gates(self) -> None:
@@ -462,19 +459,9 @@ class ClockHost:
         gate.timer.cancel()
         del self._gates[p.pid]
         for s in p.streams:
-            per_sender = cut.get(s, {})
-            batch: list[Envelope] = []
-            for sender in sorted(per_sender):
-                if sender == p.pid:
-                    continue
-                ks = (s, sender)
-                lo, hi = p.delivered.get(ks, 0), per_sender[sender]
-                if hi > lo:
-                    batch.extend(self.store.frames(s, sender, lo, hi))
-                    p.delivered[ks] = hi
-                    self._to_forget.add(ks)
-            if batch:
-                p.inbox[s].extend(batch)
+            owed = cut.get(s)
+            if owed:
+                p.inbox[s].extend(self.store.hand_over(s, owed, p.delivered, p.pid))
         # Forgetting costs readers × senders; done once per round of this host's participants
         # (amortised O(senders) a gate) instead of at every gate (O(readers × senders) a gate:
         # 500 robots a host hearing 1000 senders spent most of their time here).
@@ -492,11 +479,10 @@ class ClockHost:
             p.state = "running"
 
     def _forget_delivered(self) -> None:
-        """Drop the frames every local reader of their stream has been given, for the senders
-        delivered from since the last pass."""
+        """Drop the frames every local reader of their stream has been given."""
         self._gates_since_forget = 0
         readers: dict[str, list[Participant]] = {}
-        for stream, sender in sorted(self._to_forget):
+        for stream, sender in self.store.held_keys():
             local = readers.get(stream)
             if local is None:
                 local = readers[stream] = [
@@ -506,7 +492,6 @@ class ClockHost:
             got = [q.delivered.get((stream, sender), 0) for q in local if q.pid != sender]
             if got:
                 self.store.drop_below(stream, sender, min(got))
-        self._to_forget.clear()
 
     async def _refetch_missing(self) -> None:
         """While the gate waits, ask the senders again for what it waits for.

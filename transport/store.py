@@ -174,10 +174,44 @@ class StreamStore:
         self._have[ks] = have
         return True
 
-    def frames(self, stream: str, sender: int, lo: int, hi: int) -> list[Envelope]:
-        """``sender``'s frames ``lo .. hi - 1`` on ``stream`` (all must have arrived)."""
-        box = self._box[(stream, sender)]
-        return [box[q] for q in range(lo, hi)]
+    def missing(self, stream: str, owed: dict[int, int], reader: int) -> list[tuple[int, int, int]]:
+        """``(sender, have, need)`` of every sender in ``owed`` (its frame count on ``stream``)
+        but ``reader`` whose first ``need`` frames have not all arrived."""
+        have = self._have
+        out = []
+        for q, n in owed.items():
+            h = have.get((stream, q), 0)
+            if h < n and q != reader:
+                out.append((q, h, n))
+        return out
+
+    def hand_over(
+        self, stream: str, owed: dict[int, int], given: dict[StreamKey, int], reader: int
+    ) -> list[Envelope]:
+        """The frames on ``stream`` that ``owed`` (a frame count per sender) promises ``reader``
+        beyond ``given`` (its counts so far by ``(stream, sender)``, updated here): sender by
+        sender in id order, each sender's in sequence order. They must all have arrived
+        (:meth:`missing` is empty); a release hands over one frame of most senders, so this
+        is one pass of dict look-ups per sender."""
+        out: list[Envelope] = []
+        box_of = self._box
+        for q in sorted(owed):
+            if q == reader:
+                continue
+            ks = (stream, q)
+            lo, hi = given.get(ks, 0), owed[q]
+            if hi > lo:
+                box = box_of[ks]
+                if hi == lo + 1:
+                    out.append(box[lo])
+                else:
+                    out.extend([box[i] for i in range(lo, hi)])
+                given[ks] = hi
+        return out
+
+    def held_keys(self) -> list[StreamKey]:
+        """Every ``(stream, sender)`` with frames held, in order."""
+        return sorted(ks for ks, box in self._box.items() if box)
 
     def drop_below(self, stream: str, sender: int, n: int) -> None:
         """Forget ``sender``'s frames below ``n`` on ``stream`` (every local reader has them)."""
