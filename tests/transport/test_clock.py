@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 import os
 import signal
@@ -167,19 +168,32 @@ async def test_a_release_delivered_twice_in_a_row_changes_nothing(bus, run_id, m
     assert (log, takes) == reference(pids, SEED, N_WAKES)
 
 
-async def test_a_long_step_is_repeated_ever_less_often(bus, run_id):
+async def test_a_long_step_is_repeated_ever_less_often(bus, run_id, monkeypatch):
     """A release that stays unanswered is repeated after resend_s, then after twice as long
-    each time up to RESEND_MAX × resend_s: a step of 1.2 s with resend_s 0.05 gets 4 to 6
-    repeats (24 at a fixed period), and the trace is the reference heap's."""
-    coord = VirtualCoordinator(bus, run_id, {0, 1}, record=True, resend_s=0.05)
+    each time up to RESEND_MAX × resend_s: the gaps between the sends of a 2 s step's release
+    (resend_s 0.05) are at least 0.05, 0.1, 0.2, 0.4, 0.4, ... and never the uncapped 0.8 (a
+    fixed period would send it ~40 times), and the trace is the reference heap's. Checked on
+    the gaps, not on a count, so that a loaded box (late timers, slow steps) cannot break it."""
+    resend_s = 0.05
+    coord = VirtualCoordinator(bus, run_id, {0, 1}, record=True, resend_s=resend_s)
     host = ClockHost(bus, run_id)
-    assert RESEND_MAX * 0.05 <= 0.4  # the waits: 0.05, 0.1, 0.2, 0.4, 0.4, ...
+    sends: dict[tuple[int, int], list[float]] = {}
+    put = VirtualCoordinator._put
+
+    def timed_put(self, host_id, msg, sent=None):
+        if "pid" in msg:
+            sends.setdefault((msg["pid"], msg["step"]), []).append(time.perf_counter())
+        put(self, host_id, msg, sent)
+
+    monkeypatch.setattr(VirtualCoordinator, "_put", timed_put)
+    long_step: list[tuple[int, int]] = []
 
     async def slow(pid: int) -> None:
         async with host.participant(pid, 0, streams=("radio",), publishes=("radio",)) as p:
             await p.sleep_until(1.0 + pid)
             if pid == 0:
-                await asyncio.sleep(1.2)  # a long step: the clock waits for it
+                long_step.append((pid, p.step))
+                await asyncio.sleep(2.0)  # a long step: the clock waits for it
             p.publish("radio", b"x")
             await p.sleep_until(5.0)
 
@@ -189,7 +203,14 @@ async def test_a_long_step_is_repeated_ever_less_often(bus, run_id):
     await host.close()
     await coord.close()
     assert stats["reason"] == "finished" and coord.log == [(1.0, 0), (2.0, 1), (5.0, 0), (5.0, 1)]
-    assert 4 <= stats["resent"] <= 6, stats["resent"]
+    times = sends[long_step[0]]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
+    waits = [min(resend_s * 2**i, RESEND_MAX * resend_s) for i in range(len(gaps))]
+    assert len(gaps) >= 4, gaps  # 0.05 + 0.1 + 0.2 + 0.4 < 2 s even with late timers
+    assert all(g >= w - 1e-3 for g, w in zip(gaps, waits, strict=True)), (gaps, waits)
+    assert RESEND_MAX * resend_s == 0.4 and waits[:5] == [0.05, 0.1, 0.2, 0.4, 0.4][: len(waits)]
+    assert max(gaps) < 0.7, gaps  # capped at 0.4 (+ a late timer): never the 0.8 after 0.4
+    assert stats["resent"] >= len(gaps)
 
 
 async def test_a_lost_release_is_repeated_until_it_arrives(bus, run_id, monkeypatch):
