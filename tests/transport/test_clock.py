@@ -175,6 +175,7 @@ async def test_a_long_step_is_repeated_ever_less_often(bus, run_id, monkeypatch)
     fixed period would send it ~40 times), and the trace is the reference heap's. Checked on
     the gaps, not on a count, so that a loaded box (late timers, slow steps) cannot break it."""
     resend_s = 0.05
+    assert RESEND_MAX * resend_s == 0.4  # the waits: 0.05, 0.1, 0.2, 0.4, 0.4, ...
     coord = VirtualCoordinator(bus, run_id, {0, 1}, record=True, resend_s=resend_s)
     host = ClockHost(bus, run_id)
     sends: dict[tuple[int, int], list[float]] = {}
@@ -208,7 +209,6 @@ async def test_a_long_step_is_repeated_ever_less_often(bus, run_id, monkeypatch)
     waits = [min(resend_s * 2**i, RESEND_MAX * resend_s) for i in range(len(gaps))]
     assert len(gaps) >= 4, gaps  # 0.05 + 0.1 + 0.2 + 0.4 < 2 s even with late timers
     assert all(g >= w - 1e-3 for g, w in zip(gaps, waits, strict=True)), (gaps, waits)
-    assert RESEND_MAX * resend_s == 0.4 and waits[:5] == [0.05, 0.1, 0.2, 0.4, 0.4][: len(waits)]
     assert max(gaps) < 0.7, gaps  # capped at 0.4 (+ a late timer): never the 0.8 after 0.4
     assert stats["resent"] >= len(gaps)
 
