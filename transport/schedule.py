@@ -448,12 +448,13 @@ class Schedule:
         # a participant woken by a stream may run before its wake; one woken by no stream not
         return horizon if rs.wake_on else max(horizon, self._wake_key(r, rs))
 
-    def _safe(self, pid: int, s: _State, key: Key) -> bool:
+    def _safe(self, pid: int, s: _State, key: Key, fixed: _Fixed | None = None) -> bool:
         """Whether no other participant can still send ``pid`` a frame it is owed at ``key``.
 
         The fixed participants (:meth:`_fixed`) are checked through the indexes (only the
-        earliest of them on each stream matters); the others one by one."""
-        if self._blocked(pid, s, key):
+        earliest of them on each stream matters: ``fixed``, :meth:`_fixed_firsts` of
+        ``s.subs``, computed here if None); the others one by one."""
+        if _blocked(fixed if fixed is not None else self._fixed_firsts(s.subs), pid, key):
             return False
         for q in self._unfixed:
             if q == pid:
@@ -482,8 +483,7 @@ class Schedule:
     def _owes(self, stream: str, nxt: Key, key: Key) -> bool:
         """Whether a sender whose next send is at ``nxt`` may still owe, on ``stream``, a
         frame to a participant released at ``key``."""
-        lat = self._lat(stream)
-        return (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0])
+        return _owes_at(self._lat(stream), nxt, key)
 
     def _give(self, pid: int, s: _State, key: Key) -> dict[str, dict[int, int]]:
         """What ``pid`` is owed at ``key`` beyond what its earlier releases gave it, recorded as
@@ -568,7 +568,10 @@ class Schedule:
         # Candidates in key order, up to the first key that a fixed participant blocks for
         # every candidate of every kind (past it they are all unsafe): same releases as
         # checking each one, in O(candidates before that key).
-        bounds = {subs: self._bound(subs) for subs, n in self._subs_live.items() if n}
+        # What blocks a candidate among the fixed participants depends only on what it reads:
+        # found once per call (the indexes change only when a release is made).
+        fixed = {subs: self._fixed_firsts(subs) for subs, n in self._subs_live.items() if n}
+        bounds = {subs: _bound(f) for subs, f in fixed.items()}
         stop = max(bounds.values())
         for key in heapq.merge(self._static, woken):
             if key >= stop or key[0] == math.inf:
@@ -577,48 +580,25 @@ class Schedule:
             s = self.p[pid]
             if key >= bounds[s.subs]:
                 continue
-            if self._safe(pid, s, key):
+            if self._safe(pid, s, key, fixed[s.subs]):
                 return self._release(pid, s, key)
         return None
 
-    def _bound(self, subs: frozenset[str] | None) -> Key:
-        """The least key from which every candidate reading ``subs`` is blocked by a fixed
-        participant, whichever candidate it is (the second earliest decides: the earliest may
-        be the candidate itself)."""
+    def _fixed_firsts(self, subs: frozenset[str] | None) -> _Fixed:
+        """For a participant reading ``subs``: per stream it may be sent frames on, the
+        stream's latency and its two earliest fixed participants (``(key, pid)`` or None), as
+        :func:`_blocked` and :func:`_bound` take them."""
         if subs is None:
             checks = [(stream, lst) for stream, lst in self._fix.items()]
             checks.append(("*", self._fix_any))
         else:
             checks = [(stream, self._fix.get(stream, [])) for stream in subs]
             checks += [(stream, self._fix_any) for stream in subs]
-        bound: Key = (math.inf, math.inf, math.inf)  # type: ignore[assignment]
-        for stream, lst in checks:
-            if len(lst) < 2:
-                continue
-            nxt = lst[1][0]
-            lat = self._lat(stream)
-            # blocked: key > nxt (no latency; keys are (time, int, int)), key[0] >= nxt[0] + lat
-            b = (nxt[0], nxt[1], nxt[2] + 1) if lat == 0 else (nxt[0] + lat, -math.inf, -math.inf)
-            bound = min(bound, b)
-        return bound
-
-    def _blocked(self, pid: int, s: _State, key: Key) -> bool:
-        """Whether a fixed participant makes ``pid`` unsafe at ``key`` (exactly as checking
-        each of them would find: on each stream it reads, the earliest other than itself)."""
-        if s.subs is None:
-            checks = [(stream, lst) for stream, lst in self._fix.items()]
-            checks.append(("*", self._fix_any))
-        else:
-            checks = [(stream, self._fix.get(stream, [])) for stream in s.subs]
-            checks += [(stream, self._fix_any) for stream in s.subs]
-        for stream, lst in checks:
-            for nxt, q in lst:
-                if q == pid:
-                    continue
-                if self._owes(stream, nxt, key):
-                    return True
-                break  # the smallest other than pid decides
-        return False
+        return tuple(
+            (self._lat(stream), lst[0], lst[1] if len(lst) > 1 else None)
+            for stream, lst in checks
+            if lst
+        )
 
     # -- grants: a host releasing its own participants ---------------------------------------
 
@@ -740,3 +720,46 @@ def _first_but(lst: list[tuple[Key, int]], skip: tuple[int, int]) -> Key | None:
 
 def _any_but(ids: set[int] | tuple, skip: tuple[int, int]) -> bool:
     return len(ids) > 2 or any(q not in skip for q in ids)
+
+
+_Fixed = tuple[tuple[float, tuple[Key, int], tuple[Key, int] | None], ...]
+"""Per stream a participant may be sent frames on: the stream's latency and its two earliest
+fixed participants' ``(next-send key, pid)`` (the second None if there is none)."""
+
+
+def _blocked(fixed: _Fixed, pid: int, key: Key) -> bool:
+    """Whether a fixed participant makes ``pid`` unsafe at ``key`` (exactly as checking each of
+    them would find: on each stream it reads, the earliest other than itself decides)."""
+    for lat, first, second in fixed:
+        if first[1] != pid:
+            nxt = first[0]
+        elif second is not None:
+            nxt = second[0]
+        else:
+            continue
+        if _owes_at(lat, nxt, key):
+            return True
+    return False
+
+
+def _owes_at(lat: float, nxt: Key, key: Key) -> bool:
+    """Whether a sender whose next send is at ``nxt`` may still owe a frame on a stream of
+    latency ``lat`` to a participant released at ``key``: without latency, any frame sent at
+    an earlier key; with it, one sent at a time ``<= key's time - lat``."""
+    return (nxt < key) if lat == 0 else (nxt[0] + lat <= key[0])
+
+
+def _bound(fixed: _Fixed) -> Key:
+    """The least key from which every candidate with these ``fixed`` participants is blocked
+    by one of them, whichever candidate it is (the second earliest decides: the earliest may be
+    the candidate itself)."""
+    bound: Key = (math.inf, math.inf, math.inf)
+    for lat, _first, second in fixed:
+        if second is None:
+            continue
+        nxt = second[0]
+        # blocked: key > nxt (no latency), key[0] >= nxt[0] + lat; (t, p, pid + 1) is above
+        # every key that begins with nxt, so this never counts a key that is not blocked
+        b = (nxt[0], nxt[1], nxt[2] + 1) if lat == 0 else (nxt[0] + lat, -math.inf, -math.inf)
+        bound = min(bound, b)
+    return bound
