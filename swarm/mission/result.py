@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from collections.abc import Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any, Literal
@@ -169,15 +170,21 @@ def platform_info() -> dict[str, Any]:
         cpu = names[0] if names else cpu
     except OSError:
         pass
-    blas = [
-        {
-            "api": i.get("internal_api"),
-            "version": i.get("version"),
-            "kernels": i.get("architecture"),
-        }
-        for i in threadpool_info()
-        if i.get("user_api") == "blas"
-    ]
+    # Sorted: threadpoolctl lists the libraries in the order they were loaded, which varies
+    # between runs of one command (numpy's and scipy's OpenBLAS).
+    blas = sorted(
+        (
+            {
+                "library": os.path.basename(os.path.dirname(i.get("filepath") or "")) or None,
+                "api": i.get("internal_api"),
+                "version": i.get("version"),
+                "kernels": i.get("architecture"),
+            }
+            for i in threadpool_info()
+            if i.get("user_api") == "blas"
+        ),
+        key=lambda b: tuple(str(b[k]) for k in ("library", "api", "version", "kernels")),
+    )
     return {
         "python": platform.python_version(),
         "numpy": np.__version__,

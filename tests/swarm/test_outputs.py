@@ -56,6 +56,10 @@ def test_result_records_its_provenance_and_the_folder_its_scenario(tmp_path: Pat
     plat = prov["platform"]
     assert plat["python"].count(".") == 2 and plat["numpy"] and plat["scipy"] and plat["machine"]
     assert plat["blas"] and all(b["api"] and b["version"] for b in plat["blas"])
+    # in a fixed order (threadpoolctl's is the load order, which varies between runs)
+    fields = ("library", "api", "version", "kernels")
+    order = [tuple(str(b[k]) for k in fields) for b in plat["blas"]]
+    assert order == sorted(order) and all(b["library"] for b in plat["blas"])
     # The folder's scenario is the one that ran: run it again, get the same mission.
     again = run_cli("run", str(out / "scenario.toml"), "--json", "--quiet")
     assert again.returncode == 0, again.stderr
