@@ -279,6 +279,12 @@ class Participant:
         """
         if self.host.mode == "virtual" and self.state != "done":
             self.host._publish_report([self], gone=True)
+            # A coordinator in this process takes the report on the loop's next turn; let it
+            # run before the token goes. Without a grace period (one process) the token's
+            # DELETE is a death at once, dated by when it is noticed: handled first (another
+            # participant's DELETE drained in the same batch of Zenoh callbacks), it gave the
+            # death a time that varied between runs of one mission.
+            await asyncio.sleep(0)
         self.state = "done"
         for pub in self._pubs.values():
             pub.close()

@@ -787,3 +787,46 @@ async def test_gate_timeout_names_the_missing_message(bus, run_id):
     assert (await run)["reason"] == "test over"
     token.close()
     await host.close()
+
+
+async def test_simultaneous_scheduled_crashes_are_dated_by_their_release_in_one_process(
+    bus, run_id
+):
+    """Two participants of one host leave at the same release time, with a latency (the
+    parallel schedule) and no grace period (one process: a token's DELETE is a death at once).
+    Each death must be keyed by its own release, whatever the order in which the tokens' DELETEs
+    and the last reports are drained: a DELETE handled before its report dated the death by
+    when it was noticed, and the survivors learnt of it later in some runs (a case-4 mission
+    that did not repeat, docs/performance.md Round 10). Repeated, since it was a race."""
+    for k in range(8):
+        run = f"{run_id}-{k}"
+        coord = VirtualCoordinator(
+            bus, run, {0, 1, 2, 3}, grace_s=0.0, lookahead={"radio": 0.2}, parallel=True
+        )
+        host = ClockHost(bus, run, grace_s=0.0)
+        seen: dict[int, list] = {}
+
+        async def crasher(host: ClockHost, pid: int) -> None:
+            async with host.participant(pid, 0, ("radio",), publishes=("radio",)) as p:
+                await p.sleep_until(0.5)
+                if pid == 1:  # blocking work, as a robot's before it stops: the first
+                    time.sleep(0.02)  # DELETE's callback is queued meanwhile
+                await p.leave()
+                if pid == 1:
+                    time.sleep(0.02)  # and this one's DELETE joins it before it runs
+
+        async def survivor(host: ClockHost, pid: int, seen: dict) -> None:
+            async with host.participant(pid, 0, ("radio",), publishes=("radio",)) as p:
+                for t in (0.6, 1.0, 2.0):
+                    await p.sleep_until(t)
+                    seen.setdefault(pid, []).append((t, sorted(p.lost)))
+
+        tasks = [asyncio.ensure_future(crasher(host, p)) for p in (0, 1)]
+        tasks += [asyncio.ensure_future(survivor(host, p, seen)) for p in (2, 3)]
+        stats = await asyncio.wait_for(coord.run(), 30)
+        await _wind_down(coord, [host], tasks)
+        assert stats["reason"] == "finished", (k, stats)
+        assert [coord.schedule.p[p].death for p in (0, 1)] == [(0.5, 0, 0), (0.5, 0, 1)], k
+        # deaths are visible one latency after them: not at 0.6, both from 0.7 on
+        want = [(0.6, []), (1.0, [0, 1]), (2.0, [0, 1])]
+        assert seen == {2: want, 3: want}, (k, seen)
