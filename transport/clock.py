@@ -269,13 +269,13 @@ class Participant:
             self.host._report(self)
 
     async def leave(self) -> None:
-        """Vanish as a crashed robot would: withdraw the token without a final report.
+        """Vanish as a crashed robot would: a last report flagged ``gone``, then the token goes.
 
         The coordinator treats it as a death (its sent counts stay frozen at its last report),
-        as it would the liveliness DELETE of a killed process. A scheduled crash also says so in
-        a last report (flagged ``gone``), so that the coordinator need not wait out the grace
-        period a vanished token gets (an outage is not a death): the crash is noticed at once,
-        while the crashing participant is the one released, and deterministically.
+        as it would the liveliness DELETE of a killed process. The ``gone`` report is there so
+        that the coordinator need not wait out the grace period a vanished token gets (an
+        outage is not a death): the crash is noticed at once, while the crashing participant
+        is the one released, and deterministically.
         """
         if self.host.mode == "virtual" and self.state != "done":
             self.host._publish_report([self], gone=True)
