@@ -411,8 +411,8 @@ def animate_mission(
     canvas.draw()
     fig.set_layout_engine("none")
     background = canvas.copy_from_bbox(fig.bbox)
-    images = []
-    for t in np.linspace(0.0, float(t_end), frames):
+    images, shown, firsts = [], None, []
+    for i, t in enumerate(np.linspace(0.0, float(t_end), frames)):
         canvas.restore_region(background)
         for robot, trail, dot, tag in zip(robots, trails, dots, tags, strict=True):
             pts = _trail(legs[robot], t)
@@ -427,13 +427,17 @@ def animate_mission(
         if image is not None:
             taken = [m for tm, m in maps if tm <= t + 1e-9]
             image.set_data(taken[-1] if taken else np.full_like(maps[0][1], np.nan))
+            if len(taken) != shown:  # a new σ map: its colours must be in the palette
+                shown = len(taken)
+                firsts.append(i)
             for robot, mark in zip(robots, marks, strict=True):
                 mark.set_data(*(_trail(legs[robot], t)[-1:].T))
             moving = [image, *marks, *moving]
         for artist in moving:
             artist.axes.draw_artist(artist)
         rgba = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
-        images.append(rgba.convert("RGB").quantize(colors=96, method=Image.Quantize.MEDIANCUT))
+        images.append(rgba.convert("RGB"))
+    images = _on_one_palette(images, firsts)
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(
@@ -441,3 +445,23 @@ def animate_mission(
         disposal=1, optimize=False,
     )  # fmt: skip
     return out
+
+
+def _on_one_palette(frames: list[Any], also: Sequence[int] = (), colors: int = 96) -> list[Any]:
+    """The RGB ``frames`` as palette images sharing one median-cut palette.
+
+    The palette is cut once from a strip of a few frames (evenly spaced, and the ones listed
+    in ``also``), then every frame is mapped onto it without dithering: ten times faster than
+    a median cut per frame, and a colour that stays put in the picture keeps its index, so the
+    GIF does not flicker between frames.
+    """
+    from PIL import Image
+
+    picks = sorted({*np.linspace(0, len(frames) - 1, min(6, len(frames))).round().astype(int),
+                    *also})  # fmt: skip
+    w, h = frames[0].size
+    strip = Image.new("RGB", (w, h * len(picks)))
+    for k, i in enumerate(picks):
+        strip.paste(frames[i], (0, h * k))
+    palette = strip.quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+    return [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
