@@ -4,7 +4,8 @@ The reference files under ``tests/data/golden/`` were recorded by ``tests/data/g
 from the code as it stood before the structure refactor (issue 9), at each case's alpha of then
 (0.4, and 0.1 for case 4; given explicitly since the default became ``auto``); case 3 was recorded
 again when issue 12 rebuilt its field. Each mission is run again
-through the ``swarm`` CLI, in one process and with ``--processes 2``, and its result (every
+through the ``swarm`` CLI in one process, and one seed of each case also with ``--processes 2``
+(``_runs``), and its result (every
 recorded field; fields added since are allowed), its leg trace (``legs.csv``) and its message
 log (``messages.csv``) must equal the recording exactly. Both run as processes of their own at
 the recordings' numeric platform (``record.PLATFORM_ENV``: numpy and OpenBLAS held to their AVX2
@@ -31,10 +32,26 @@ def test_golden_set_is_complete() -> None:
 SUPPORTED, WHY_NOT = platform_supported()
 
 
+def _runs() -> list[tuple[str, int]]:
+    """Every recording in one process; one seed per case (a different seed for each case) also
+    with ``--processes 2``. That placements agree is tested over more seeds and faults in
+    tests/swarm/test_mission.py; here each case's recording is met across processes too."""
+    runs = [(name, 0) for name in CASES]
+    runs += [(name, 2) for name in CASES if int(name[4]) % 3 == int(name.split("-seed")[1])]
+    return runs
+
+
+def test_every_case_is_run_across_processes_with_one_of_its_seeds() -> None:
+    assert sorted(n.split("-")[0] for n, p in _runs() if p == 2) == [
+        f"case{c}" for c in range(1, 5)
+    ]
+    assert sorted(n for n, p in _runs() if p == 0) == CASES
+
+
+@pytest.mark.slow
 @pytest.mark.skipif(not SUPPORTED, reason=WHY_NOT)
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("processes", [0, 2])
-@pytest.mark.parametrize("name", CASES)
+@pytest.mark.parametrize(("name", "processes"), _runs())
 def test_mission_matches_recording(name: str, processes: int, tmp_path: Path) -> None:
     case, seed = name.split("-seed")
     out = tmp_path / "run"

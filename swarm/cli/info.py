@@ -1,4 +1,5 @@
-"""``swarm scenarios``, ``policies`` and ``bench``: what is installed, and how fast it runs."""
+"""``swarm scenarios``, ``policies``, ``bench`` and ``diff``: what is installed, how fast it runs,
+and whether two missions computed the same."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ __all__ = ["COMMANDS", "add_parsers"]
 
 
 def add_parsers(sub: Any) -> None:
-    """Add ``scenarios``, ``policies`` and ``bench`` to the CLI's subparsers."""
+    """Add ``scenarios``, ``policies``, ``bench`` and ``diff`` to the CLI's subparsers."""
     sc = sub.add_parser(
         "scenarios",
         help="list the built-in scenarios, show one, or generate a field",
@@ -52,6 +53,49 @@ def add_parsers(sub: Any) -> None:
         help="scale: run everything this many times, one pass after the other; timings are "
         "medians with every pass listed (default 1)",
     )
+    bench.add_argument(
+        "--parallel-robots",
+        type=POSITIVE_INT,
+        default=100,
+        metavar="N",
+        help="scale: the swarm size of the parallel-speed-up pair (--processes 1 against 2, "
+        "latency 0.1 s), run when N is among --robots (default 100)",
+    )
+
+    diff = sub.add_parser(
+        "diff",
+        help="compare two mission folders (--out): same result, traces and maps?",
+        description="Exit status 0 when the two missions computed the same (the result's "
+        "wall-time and run-identity fields aside), 1 when they differ (each difference on "
+        "stdout), 2 for a folder that is not a mission's.",
+    )
+    diff.add_argument("a", type=Path, help="a mission folder (swarm run --out A)")
+    diff.add_argument("b", type=Path, help="the other one")
+    diff.add_argument(
+        "--ignore",
+        action="append",
+        default=[],
+        metavar="FIELD",
+        help="a result field (or dotted path) to leave out; repeatable",
+    )
+    diff.add_argument("--json", action="store_true", help="one JSON object on stdout")
+
+
+def cmd_diff(args: argparse.Namespace) -> int:
+    from swarm.testing.compare import RUN_DATA_FILES, run_diff
+
+    try:
+        lines = run_diff(args.a, args.b, ignore=args.ignore)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    compared = [n for n in RUN_DATA_FILES if (args.a / n).exists() or (args.b / n).exists()]
+    if args.json:
+        print(json.dumps({"same": not lines, "compared": compared, "differences": lines}))
+    elif lines:
+        print("\n".join(lines))
+    else:
+        print(f"same: {', '.join(compared)}", file=sys.stderr)
+    return 1 if lines else 0
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
@@ -217,7 +261,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "scale":
         from swarm.bench_scale import bench_scale
 
-        print(json.dumps(bench_scale(args.robots, passes=args.passes)))
+        out = bench_scale(args.robots, passes=args.passes, parallel_robots=args.parallel_robots)
+        print(json.dumps(out))
         return 0
     from swarm.bench import run_bench
 
@@ -229,4 +274,5 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenarios": cmd_scenarios,
     "policies": cmd_policies,
     "bench": cmd_bench,
+    "diff": cmd_diff,
 }

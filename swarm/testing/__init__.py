@@ -7,6 +7,8 @@ built from, for use outside fixtures too:
 
 - :func:`assert_same_result` / :func:`result_diff`: two results field by field, wall-time and
   run-identity fields aside, with a readable diff;
+- :func:`assert_same_run` / :func:`run_diff`: two mission folders (``--out``): the result and
+  every data file (traces, message log, decisions, maps);
 - :class:`MissionRunner`: one mission per call, any placement, the typed result;
 - :class:`InProcessHub` / :func:`open_hub`: a Zenoh router in a thread of this process;
 - :class:`SwarmProcess`, :class:`HubProcess`, :class:`ProcessGroup`, :func:`start_hub`,
@@ -28,12 +30,14 @@ _EXPORTS: dict[str, str] = {
     "ProcessGroup": "swarm.testing.procs",
     "SwarmProcess": "swarm.testing.procs",
     "assert_same_result": "swarm.testing.compare",
+    "assert_same_run": "swarm.testing.compare",
     "free_endpoint": "swarm.testing.procs",
     "free_port": "swarm.testing.procs",
     "mission_args": "swarm.testing.procs",
     "new_run_id": "swarm.testing.procs",
     "open_hub": "swarm.testing.hub",
     "result_diff": "swarm.testing.compare",
+    "run_diff": "swarm.testing.compare",
     "run_swarm": "swarm.testing.procs",
     "start_hub": "swarm.testing.procs",
 }

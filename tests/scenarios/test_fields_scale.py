@@ -5,6 +5,7 @@ from __future__ import annotations
 import tracemalloc
 
 import numpy as np
+import pytest
 
 from scenarios import GaussianMixtureField, load_scenario
 from scenarios.fields import CHUNK_TERMS, MAX_STARTS
@@ -51,6 +52,7 @@ def test_builtin_fields_evaluate_as_the_one_pass_formula():
         assert np.array_equal(f.value(pts), f._terms(pts)[1].sum(axis=-1)), name
 
 
+@pytest.mark.slow
 def test_source_of_a_10000_peak_field_is_a_maximum_above_every_grid_node():
     f = _many_peaks()
     assert len(f._starts()) > MAX_STARTS  # the capped path

@@ -78,9 +78,16 @@ def test_a_pass_with_another_result_fails_the_bench(monkeypatch):
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)  # six `swarm run` children: ~30 s of CPU, far more on a throttled box
-def test_bench_scale_runs_real_missions_in_two_passes_and_asserts_they_agree():
-    out = bench_scale([2], seed=0, passes=2, parallel_robots=2)
-    assert out["passes"] == 2
+def test_the_cli_runs_real_missions_in_two_passes_and_prints_them_as_json():
+    # Through the CLI, as a user runs it: two passes of the size and of the parallel pair (each
+    # pass asserts --processes 2 gives --processes 1's result, and the second pass the first's)
+    argv = ["bench", "scale", "--robots", "2", "--passes", "2", "--parallel-robots", "2"]
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm.cli", *argv], capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert (out["passes"], out["robots"], out["parallel_robots"]) == (2, [2], 2)
     walls = out["case4_2_robots_wall_s_runs"]
     assert len(walls) == 2 and all(w > 0 for w in walls)
     assert out["case4_2_robots_completion_s"] > 0
@@ -91,17 +98,3 @@ def test_bench_scale_runs_real_missions_in_two_passes_and_asserts_they_agree():
     assert 30 < out["case4_2_robots_peak_rss_mib"] < 4096
     assert len(out["parallel_speedup_runs"]) == 2
     assert out["parallel_speedup"] > 0
-
-
-@pytest.mark.slow
-def test_the_cli_prints_the_bench_as_json():
-    done = subprocess.run(
-        [sys.executable, "-m", "swarm.cli", "bench", "scale", "--robots", "3", "--passes", "1"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout)
-    assert out["passes"] == 1 and out["robots"] == [3]
-    assert out["case4_3_robots_wall_s"] > 0

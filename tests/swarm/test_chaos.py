@@ -20,7 +20,7 @@ import pytest
 from swarm.cli import main
 from swarm.errors import PartLost
 from swarm.mission import External, run_mission
-from swarm.testing import assert_same_result, new_run_id
+from swarm.testing import assert_same_result, assert_same_run, new_run_id
 from tests.swarm.conftest import make_spec
 from transport.bus import BusConfig
 
@@ -55,6 +55,7 @@ async def _wait_for_mission_time(endpoint: str, run: str, t: float) -> float:
         return seen
 
 
+@pytest.mark.slow
 def test_hub_sigkill_and_restart_mid_mission_gives_the_undisturbed_result(
     tmp_path: Path, spawn_hub, spawn_simulator, spawn_agents
 ):
@@ -76,10 +77,10 @@ def test_hub_sigkill_and_restart_mid_mission_gives_the_undisturbed_result(
     assert agents.wait(30) == 0, agents.tail()
     assert "the hub is unreachable" in sim.stderr  # the outage happened while the mission ran
     assert_same_result(json.loads((out / "result.json").read_text()), want)
-    for table in ("legs.csv", "messages.csv"):
-        assert (out / table).read_text() == (ref_dir / table).read_text(), table
+    assert_same_run(out, ref_dir)  # and the traces, decisions and maps, line for line
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("clock", ["virtual", "wall"])
 def test_a_killed_simulator_makes_the_agents_exit_non_zero(
     clock: str, swarm_hub, spawn_simulator, spawn_agents
@@ -90,8 +91,9 @@ def test_a_killed_simulator_makes_the_agents_exit_non_zero(
     run = f"chaos-sim-{clock}"
     sim = spawn_simulator(swarm_hub, "case1", run, **options)
     agents = spawn_agents(swarm_hub, "case1", run, robots="0-4", **options)
-    # Once the mission runs (a leg after 20 s of mission time), whatever the load.
-    asyncio.run(_wait_for_mission_time(swarm_hub, run, 20.0))
+    # Once the mission runs (a leg after 20 s of mission time, or 6 s on the wall clock, which
+    # runs at twice real time: 3 s), whatever the load.
+    asyncio.run(_wait_for_mission_time(swarm_hub, run, 6.0 if clock == "wall" else 20.0))
     assert sim.running() and agents.running()
     sim.kill()
     t0 = time.monotonic()
@@ -176,6 +178,7 @@ def test_a_worker_that_dies_before_joining_fails_the_start_at_once(tmp_path: Pat
     assert time.monotonic() - t0 < 30
 
 
+@pytest.mark.slow
 def test_wall_clock_parts_started_apart_share_one_time_origin(
     swarm_hub, spawn_simulator, spawn_agents
 ):
@@ -195,6 +198,7 @@ def test_wall_clock_parts_started_apart_share_one_time_origin(
     assert max(dist) - min(dist) < 0.5, dist  # all robots moved for the same mission time
 
 
+@pytest.mark.slow
 def test_a_late_joiner_is_refused_with_a_clear_error(swarm_hub, spawn_simulator, spawn_agents):
     options = {"clock": "wall"}
     spawn_simulator(swarm_hub, "case1", "chaos-late", **options)
@@ -206,6 +210,7 @@ def test_a_late_joiner_is_refused_with_a_clear_error(swarm_hub, spawn_simulator,
     assert "joined too late" in err and err.strip().splitlines()[-1].startswith("error: ")
 
 
+@pytest.mark.slow
 def test_hub_restart_on_the_wall_clock_is_an_outage_not_a_loss(
     spawn_hub, spawn_simulator, spawn_agents
 ):
@@ -229,6 +234,7 @@ def test_hub_restart_on_the_wall_clock_is_an_outage_not_a_loss(
     )
 
 
+@pytest.mark.slow
 def test_hub_restart_as_a_wall_clock_mission_ends_loses_no_robot(
     spawn_hub, spawn_simulator, spawn_agents
 ):

@@ -46,6 +46,7 @@ def test_run_json_prints_exactly_one_object(tmp_path: Path):
     assert result["scenario"] == "case2" and result["robots"] == 5 and result["success"]
 
 
+@pytest.mark.slow
 def test_run_out_and_plot_write_the_files(tmp_path: Path):
     out = tmp_path / "mission"
     p = run_swarm("run", "smoke", "--out", str(out), "--plot", "--quiet")
@@ -65,6 +66,7 @@ def test_run_out_and_plot_write_the_files(tmp_path: Path):
     assert "success" in p.stdout  # the summary table
 
 
+@pytest.mark.slow
 def test_snapshot_at_writes_knowledge_over_time(tmp_path: Path):
     out = tmp_path / "mission"
     p = run_swarm("run", "smoke", "--out", str(out), "--plot", "--quiet", "--snapshot-at", "2,1")

@@ -61,6 +61,7 @@ def test_case2_completion_over_seeds_stays_near_the_straight_line_bound():
     assert statistics.median(ratios) <= 1.3, ratios
 
 
+@pytest.mark.slow
 def test_same_seed_same_result_in_one_process_and_across_processes():
     base = _result(make_spec("case2", seed=3)).comparable()
     again = _result(make_spec("case2", seed=3)).comparable()
@@ -116,6 +117,7 @@ def test_scheduled_crash_is_deterministic_across_processes():
     assert a == b
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 async def test_sigkill_of_a_worker_does_not_stop_the_mission():
     spec = make_spec("case4", robots=6, alpha=0.1, t_max=300.0)
@@ -167,6 +169,7 @@ def _trace(outcome) -> list[tuple]:
     return sorted(rows)
 
 
+@pytest.mark.slow
 def test_whole_leg_trace_is_identical_across_placements():
     ref = _trace(run_mission_sync(make_spec("case2", seed=1)))
     assert len(ref) > 20
@@ -266,6 +269,7 @@ def test_snapshots_skip_a_crashed_robot():
     assert sorted(out.snapshots[12.0]) == [0, 2, 3, 4]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_every_robot_of_a_large_swarm_in_one_process_reports_its_knowledge():
     # 60 robots on one event loop: each answers the end-of-mission knowledge query with a GP fit
@@ -278,15 +282,17 @@ def test_every_robot_of_a_large_swarm_in_one_process_reports_its_knowledge():
     assert len(r.mapping_rmse_per_robot) == 60 and None not in r.mapping_rmse_per_robot
 
 
+@pytest.mark.slow
 def test_a_snapshot_in_the_last_leg_leaves_a_baselines_final_map_alone():
     # a baseline has no GP of its own: the robot fits one on request, thinned around where it
     # is; a snapshot during the last leg must not leave a stale model for the final query
-    spec = make_spec("case1", robots=15, policy="random-walk", t_max=40.0)
+    # (few robots for long: each robot's final map is a GP fit; every robot's last leg began
+    # before 119.5 s)
+    spec = make_spec("case1", robots=4, policy="random-walk", t_max=120.0)
     plain = _result(spec).comparable()
-    out = run_mission_sync(_with_snapshots(make_spec("case1", robots=15, policy="random-walk",
-                                                     t_max=40.0), (39.0,)))  # fmt: skip
+    out = run_mission_sync(_with_snapshots(spec, (119.5,)))
     got = assemble_result(out).comparable()
-    assert max(k.n_obs for k in out.snapshots[39.0].values()) > 400  # thinning is in play
+    assert max(k.n_obs for k in out.snapshots[119.5].values()) > 400  # thinning is in play
     assert got == plain
 
 

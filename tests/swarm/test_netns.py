@@ -86,6 +86,7 @@ def _spawn(ns: str, *args: str) -> subprocess.Popen:
     )
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_mission_across_namespaces_matches_one_process(hosts):
     hub_ns, ns, addr = hosts

@@ -36,6 +36,7 @@ def _one_error_line(p: subprocess.CompletedProcess) -> str:
     return errors[0]
 
 
+@pytest.mark.slow
 def test_result_records_its_provenance_and_the_folder_its_scenario(tmp_path: Path):
     out = tmp_path / "run"
     args = ["run", "smoke", "--seed", "3", "--param", "refit_every=2", "--out", str(out)]
@@ -76,6 +77,7 @@ def test_provenance_is_a_result_field_the_csv_appends():
     assert "provenance" in RESULT_COLUMNS and "provenance" in VARYING_FIELDS
 
 
+@pytest.mark.slow
 def test_a_non_empty_out_is_refused_and_force_replaces_our_files(tmp_path: Path):
     out = tmp_path / "run"
     out.mkdir()
@@ -104,6 +106,7 @@ def test_an_unusable_out_is_refused_before_the_mission(tmp_path: Path):
         assert str(out) in _one_error_line(p)
 
 
+@pytest.mark.slow
 def test_plot_default_folder_is_unique_per_run(tmp_path: Path):
     for _ in range(2):
         p = run_cli("run", "smoke", "--seed", "1", "--plot", "--quiet", cwd=tmp_path)
@@ -171,6 +174,7 @@ def test_dry_run_checks_like_a_run_and_prints_the_spec(tmp_path: Path):
     assert bad.returncode == 2 and "nope" in _one_error_line(bad)
 
 
+@pytest.mark.slow
 def test_sweep_dry_run_validates_every_run():
     p = run_cli("sweep", "--scenario", "case2", "--param", "nope=1", "--dry-run")
     assert p.returncode == 2

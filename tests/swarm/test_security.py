@@ -243,6 +243,7 @@ def _forger(endpoint: str, certs: str, run: str, stop, out) -> None:
     asyncio.run(main())
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_mission_over_tls_and_access_control_matches_one_process(
     certs: Path, spawn_hub, spawn_simulator, spawn_agents
@@ -274,6 +275,7 @@ def test_mission_over_tls_and_access_control_matches_one_process(
     assert remote.messages_malformed == 0
 
 
+@pytest.mark.slow
 def test_run_processes_over_tls_matches_one_process(certs: Path):
     p = run_swarm(
         "run",
@@ -295,6 +297,7 @@ def test_run_processes_over_tls_matches_one_process(certs: Path):
     assert_same_result(remote, assemble_result(run_mission_sync(make_spec("case2", seed=2))))
 
 
+@pytest.mark.slow
 def test_run_with_tls_checks_the_roles_fit_the_mission(certs: Path):
     p = run_swarm("run", "case2", "--processes", "3", "--tls", str(certs), "--dry-run")
     assert p.returncode == 2 and "give --processes 2" in p.stderr
@@ -423,6 +426,7 @@ def test_certificates_dir_is_private(certs: Path):
     assert os.stat(certs).st_mode & 0o777 == 0o700
 
 
+@pytest.mark.slow
 async def test_only_the_simulator_side_controls_the_clock(certs: Path):
     """Forged clock/end, clock/ctl/all, ctl/shutdown or another host's reports ended, froze or
     hollowed a mission before; with access control only the sim role reaches them."""

@@ -320,6 +320,7 @@ def _wait_for_rows(csv_path: Path, n: int, timeout_s: float = 60.0) -> None:
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill_loses_and_duplicates_nothing(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     argv = ["sweep", "--scenario", "smoke", "--seeds", "0-19", "--jobs", "1"]
@@ -469,6 +470,7 @@ def test_a_stuck_mission_is_killed_at_its_own_deadline() -> None:
     assert "killed after 2 s" in dict(rows)[bad]["error"]
 
 
+@pytest.mark.slow
 def test_sigterm_ends_a_sweep_as_ctrl_c_does(tmp_path: Path) -> None:
     """Batch schedulers send SIGTERM before their kill at the time limit. Before: the sweep
     died at once and its session recorded no wall time. After: the rows so far are kept, the

@@ -129,6 +129,7 @@ def _scenario_file(directory: Path) -> str:
 # -- the same rows as the local pool ----------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_rows_match_the_local_pool_and_scenario_files_travel_as_content(
     dask_processes: DaskProcesses, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -207,6 +208,7 @@ def _keys(seeds: range) -> list[str]:
     return sorted(f"case2|bayes-swarm|adef|ndef|s{i}|t40|f:-" for i in seeds)
 
 
+@pytest.mark.slow
 def test_a_killed_worker_loses_and_duplicates_nothing(
     dask_processes: DaskProcesses, tmp_path: Path
 ) -> None:
@@ -226,6 +228,7 @@ def test_a_killed_worker_loses_and_duplicates_nothing(
     assert "w1" in {w["name"] for w in ex["ran_on"]}
 
 
+@pytest.mark.slow
 def test_resume_after_the_driver_is_killed(dask_processes: DaskProcesses, tmp_path: Path) -> None:
     out = tmp_path / "sweep"
     proc = _start_driver(out, dask_processes.address, "0-11")
@@ -265,6 +268,7 @@ def test_a_mission_that_kills_its_worker_is_one_failed_row(tmp_path: Path) -> No
     assert dict(rows)[bad]["error"].startswith("KilledWorker: the mission's worker died 2 times")
 
 
+@pytest.mark.slow
 def test_a_stuck_mission_restarts_its_worker_at_the_deadline() -> None:
     from tests.swarm.sweep_workers import STUCK_SEED, stuck_on_one_seed
 

@@ -21,7 +21,14 @@ import pytest
 from agents.errors import PolicyError
 from agents.policies import POLICIES, get_policy, policy_for_class
 from scenarios import load_scenario
-from swarm.testing import MissionRunner, assert_same_result, result_diff, run_swarm
+from swarm.testing import (
+    MissionRunner,
+    assert_same_result,
+    assert_same_run,
+    result_diff,
+    run_diff,
+    run_swarm,
+)
 from swarm.testing.procs import swarm_env
 
 pytestmark = pytest.mark.timeout(180)
@@ -128,6 +135,100 @@ def test_a_difference_is_listed_per_field_with_full_floats_shortest_first(smoke_
     assert "seed: 1 != 2" in result_diff(a, b)
 
 
+# -- assert_same_run / swarm diff -------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def smoke_folders(tmp_path_factory) -> tuple[Path, Path, Path]:
+    """A smoke mission (with a snapshot, so every data file is written) in one process and
+    across two, and another seed's."""
+    from swarm.cli import main
+
+    root = tmp_path_factory.mktemp("runs")
+    common = ["run", "smoke", "--snapshot-at", "5", "--quiet", "--json"]
+    for name, more in [("one", ["--seed", "1"]), ("two", ["--seed", "1", "--processes", "2"]),
+                       ("other", ["--seed", "2"])]:  # fmt: skip
+        assert main([*common, *more, "--out", str(root / name)]) == 0
+    return root / "one", root / "two", root / "other"
+
+
+def _copy(folder: Path, to: Path) -> Path:
+    import shutil
+
+    return Path(shutil.copytree(folder, to))
+
+
+def test_one_mission_in_two_placements_is_the_same_run_in_every_data_file(smoke_folders):
+    one, two, _ = smoke_folders
+    names = {"result.json", "scenario.toml", "legs.csv", "messages.csv", "decisions.csv",
+             "snapshots.json", "knowledge.npz"}  # fmt: skip
+    assert names <= {p.name for p in one.iterdir()}  # all of them are compared below
+    assert run_diff(one, two) == []
+    assert_same_run(one, two)
+
+
+def test_a_run_diff_names_the_file_the_line_and_the_values(smoke_folders, tmp_path):
+    import numpy as np
+
+    one, _, other = smoke_folders
+    b = _copy(one, tmp_path / "b")
+    legs = (b / "legs.csv").read_text().splitlines()
+    legs[3] = legs[3].replace(",", ";", 1)
+    (b / "legs.csv").write_text("\n".join(legs) + "\n")
+    with np.load(b / "knowledge.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["std"] = arrays["std"].copy()
+    arrays["std"].flat[7] += 1.0
+    np.savez(b / "knowledge.npz", **arrays)
+    (b / "decisions.csv").unlink()
+    lines = run_diff(one, b)
+    assert lines[0] == f"legs.csv line 4: {legs[3].replace(';', ',', 1)!r} != {legs[3]!r}"
+    assert lines[1] == f"legs.csv: 1 of {len(legs)} lines differ"
+    assert lines[2].startswith("decisions.csv: only in a")
+    assert lines[3].startswith("knowledge.npz: 'std' differs in 1 of ")
+    assert "largest |b - a| = 1.0" in lines[3] and len(lines) == 4
+    with pytest.raises(AssertionError, match="differ \\(4 line"):
+        assert_same_run(one, b)
+    other_lines = run_diff(one, other)
+    assert "result.json: seed: 1 != 2" in other_lines
+    assert any(line.startswith("messages.csv: ") for line in other_lines)
+    # at most `limit` lines per file, then the count
+    assert sum(line.startswith("legs.csv line") for line in run_diff(one, other, limit=2)) <= 2
+
+
+def test_run_diff_refuses_a_folder_without_a_result_and_ignores_result_fields(
+    smoke_folders, tmp_path
+):
+    one, _, _ = smoke_folders
+    with pytest.raises(ValueError, match="not a mission folder"):
+        run_diff(one, tmp_path)
+    b = _copy(one, tmp_path / "b")
+    result = json.loads((b / "result.json").read_text())
+    result["mapping_rmse"] += 1.0
+    (b / "result.json").write_text(json.dumps(result))
+    assert [line.split(":")[1] for line in run_diff(one, b)] == [" mapping_rmse"]
+    assert run_diff(one, b, ignore=["mapping_rmse"]) == []
+
+
+def test_swarm_diff_exits_0_when_same_1_when_not_and_2_for_a_non_mission(
+    smoke_folders, tmp_path, capsys
+):
+    from swarm.cli import main
+
+    one, two, other = smoke_folders
+    assert main(["diff", str(one), str(two)]) == 0
+    assert "same: result.json, scenario.toml, legs.csv" in capsys.readouterr().err
+    assert main(["diff", str(one), str(other)]) == 1
+    assert "result.json: seed: 1 != 2" in capsys.readouterr().out.splitlines()
+    assert main(["diff", str(one), str(other), "--json", "--ignore", "seed"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["same"] is False and "knowledge.npz" in out["compared"]
+    assert not any(line.startswith("result.json: seed:") for line in out["differences"])
+    assert "scenario.toml line 3: 'seed = 1' != 'seed = 2'" in out["differences"]
+    assert main(["diff", str(one), str(tmp_path)]) == 2
+    assert "not a mission folder" in capsys.readouterr().err
+
+
 def test_ignore_refuses_a_field_neither_result_has(smoke_results):
     a, _ = smoke_results
     with pytest.raises(ValueError, match="no field 'sucess'"):
@@ -141,6 +242,7 @@ def test_ignore_refuses_a_field_neither_result_has(smoke_results):
 # -- placements through the mission fixture ---------------------------------------------------
 
 
+@pytest.mark.slow
 async def test_a_mission_on_a_running_hub_matches_one_process(mission, swarm_hub):
     """The acceptance check of the kit, in our own suite: ``mission`` in this process, then
     on ``swarm_hub`` with two spawned workers, and on the hub with the robots here."""
@@ -259,6 +361,7 @@ def _fake_distribution(site: Path) -> None:
     )
 
 
+@pytest.mark.slow
 def test_entry_point_policies_are_listed_and_run(tmp_path: Path):
     site = tmp_path / "site"
     _fake_distribution(site)

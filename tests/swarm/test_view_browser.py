@@ -50,11 +50,14 @@ def robot_pixels(png: bytes, robot: int, tol: int = 10) -> int:
 
 def screenshot(url: str, out: Path, *, min_pixels: int = 40, robots: int = 5) -> dict:
     """Open ``url`` in headless Chromium until the robots' colours show (or the hang guard);
-    save the last screenshot to ``out``; returns what was seen."""
+    save the screenshot that showed them (or the last one) to ``out``; returns what was seen.
+
+    The viewport is small (960 x 540): SwiftShader rasterises every pixel on the CPU, and the
+    robots' markers and paths still cover hundreds of pixels each at that size."""
     errors: list[str] = []
     with playwright.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 1600, "height": 900})
+        page = browser.new_page(viewport={"width": 960, "height": 540})
         page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
         page.goto(url)
         deadline = time.monotonic() + LOAD_LIMIT_S
@@ -66,14 +69,13 @@ def screenshot(url: str, out: Path, *, min_pixels: int = 40, robots: int = 5) ->
             png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
             shown = [robot_pixels(png, i) for i in range(robots)]
             if sum(c >= min_pixels for c in shown) >= robots - 1:
-                time.sleep(2.0)  # let the last frame settle before keeping it
-                png = page.screenshot(timeout=SHOT_TIMEOUT_MS)
-                break
+                break  # (each screenshot of the software-rendered page costs ~10 s)
         out.write_bytes(png)
         browser.close()
     return {"pixels": shown, "errors": errors}
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_the_served_web_viewer_draws_the_mission_in_headless_chromium(tmp_path: Path) -> None:
     run = tmp_path / "run"

@@ -697,6 +697,7 @@ async def test_lookahead_across_three_processes_gives_the_reference_takes(hub, r
     await coord.close()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(90)
 async def test_sigkill_of_a_worker_mid_run(hub, run_id):
     pids = list(range(6))

@@ -335,6 +335,7 @@ def _drive_answers(seed: int, parallel: bool, max_reports: int = 600):
     return sorted(out), "too long"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block", range(4))
 def test_parallel_releases_are_the_one_at_a_time_releases(block):
     # With latency, every participant no one can still owe a frame runs at once; the releases
