@@ -9,6 +9,8 @@ built from, for use outside fixtures too:
   run-identity fields aside, with a readable diff;
 - :func:`assert_same_run` / :func:`run_diff`: two mission folders (``--out``): the result and
   every data file (traces, message log, decisions, maps);
+- :func:`random_mission` / :func:`placement_diff`: random missions (scenario, policy, faults)
+  and whether each repeats across placements (``python -m swarm.testing.fuzz``: a campaign);
 - :class:`MissionRunner`: one mission per call, any placement, the typed result;
 - :class:`InProcessHub` / :func:`open_hub`: a Zenoh router in a thread of this process;
 - :class:`SwarmProcess`, :class:`HubProcess`, :class:`ProcessGroup`, :func:`start_hub`,
@@ -28,6 +30,7 @@ _EXPORTS: dict[str, str] = {
     "InProcessHub": "swarm.testing.hub",
     "MissionRunner": "swarm.testing.missions",
     "ProcessGroup": "swarm.testing.procs",
+    "RandomMission": "swarm.testing.fuzz",
     "SwarmProcess": "swarm.testing.procs",
     "assert_same_result": "swarm.testing.compare",
     "assert_same_run": "swarm.testing.compare",
@@ -36,6 +39,8 @@ _EXPORTS: dict[str, str] = {
     "mission_args": "swarm.testing.procs",
     "new_run_id": "swarm.testing.procs",
     "open_hub": "swarm.testing.hub",
+    "placement_diff": "swarm.testing.fuzz",
+    "random_mission": "swarm.testing.fuzz",
     "result_diff": "swarm.testing.compare",
     "run_diff": "swarm.testing.compare",
     "run_swarm": "swarm.testing.procs",

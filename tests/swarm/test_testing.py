@@ -440,3 +440,52 @@ def _zombie(pid: int) -> bool:
         return (Path(f"/proc/{pid}") / "stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
     except OSError:
         return True
+
+
+# -- random missions across placements (swarm.testing.fuzz) -------------------------------------
+
+
+def test_random_missions_repeat_by_seed_stay_in_their_ranges_and_are_valid_runs(capsys):
+    from swarm.cli import main
+    from swarm.testing.fuzz import random_mission
+
+    missions = [random_mission(s, robots=(2, 6), t_max=(20.0, 80.0)) for s in range(30)]
+    assert missions[3] == random_mission(3, robots=(2, 6), t_max=(20.0, 80.0))
+    assert len({m.args for m in missions}) == 30
+    faults = [a.split("=")[0] for m in missions for a in m.args[m.args.index("--policy") :]
+              if "=" in a]  # fmt: skip
+    assert {"latency", "jitter", "loss", "burst", "range", "partition", "blackout",
+            "crash"} <= set(faults)  # fmt: skip
+    for m in missions:
+        opts = dict(zip(m.args[1::2], m.args[2::2], strict=False))
+        n, t_max = int(opts["--robots"]), float(opts["--t-max"])
+        assert 2 <= n <= 6 and 20.0 <= t_max <= 80.0
+        for crash in [a for a in m.args if a.startswith("crash=")]:
+            robot, t = crash.removeprefix("crash=").split("@")
+            assert int(robot) < n and 0 < float(t) < t_max
+        assert main(["run", *m.args, "--dry-run"]) == 0, str(m)  # a run would accept it
+    capsys.readouterr()
+    only = random_mission(1, faults=["crash"], policies=["pso"], scenarios=["case2"])
+    assert only.args[0] == "case2" and "pso" in only.args
+    assert all(a.startswith("crash=") for a in only.args if "=" in a)
+    with pytest.raises(ValueError, match="unknown kind 'lag'"):
+        random_mission(0, faults=["lag"])
+
+
+def test_a_failing_run_of_a_placement_check_names_its_command(tmp_path):
+    from swarm.testing.fuzz import placement_diff
+
+    with pytest.raises(RuntimeError, match=r"exit 2: .*swarm\.cli run no-such-scenario"):
+        placement_diff(["no-such-scenario"], (0,), root=tmp_path)
+
+
+@pytest.mark.slow
+def test_random_missions_repeat_across_placements_in_every_data_file(tmp_path):
+    from swarm.testing.fuzz import placement_diff, random_mission
+
+    # 4: Bayes-Swarm with jitter, a partition, a blackout and a crash; 27: with a latency and
+    # two robots crashing at one time (the setting of the race in docs/performance.md, Round 10;
+    # that race depends on timing and is forced by its own test in tests/transport/test_clock.py)
+    for seed in (4, 27):
+        mission = random_mission(seed, robots=(3, 5), t_max=(20.0, 50.0))
+        assert placement_diff(mission, (0, 2), root=tmp_path / str(seed)) == [], str(mission)
