@@ -14,7 +14,8 @@ checked too:
   another until the time is up; each mission that differs is kept in ``DIR`` with its command
   lines and the differences.
 
-A campaign of this kind found two defects (``docs/performance.md``, Round 10). Give your own
+A campaign of this kind (a throwaway script that compared results only) found two defects
+(``docs/performance.md``, Round 10). Give your own
 policy with ``policies=["my_pkg.module:MyPolicy"]`` (or ``--policy`` on the command line).
 """
 
