@@ -450,13 +450,16 @@ def animate_mission(
 def _on_one_palette(frames: list[Any], also: Sequence[int] = (), colors: int = 96) -> list[Any]:
     """The RGB ``frames`` as palette images sharing one median-cut palette.
 
-    The palette is cut once from a strip of a few frames (evenly spaced, and the ones listed
-    in ``also``), then every frame is mapped onto it without dithering: ten times faster than
-    a median cut per frame, and a colour that stays put in the picture keeps its index, so the
-    GIF does not flicker between frames.
+    The palette is cut once from a strip of a few frames (six evenly spaced, and up to ten of
+    those listed in ``also``), then every frame is mapped onto it without dithering: ten times
+    faster than a median cut per frame, and a colour that stays put in the picture keeps its
+    index, so the GIF does not flicker between frames.
     """
     from PIL import Image
 
+    also = list(also)
+    if len(also) > 10:  # many snapshots: ten of their first frames, spread over the mission
+        also = [also[i] for i in np.linspace(0, len(also) - 1, 10).round().astype(int)]
     picks = sorted({*np.linspace(0, len(frames) - 1, min(6, len(frames))).round().astype(int),
                     *also})  # fmt: skip
     w, h = frames[0].size
