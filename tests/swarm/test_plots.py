@@ -269,6 +269,30 @@ def test_animate_mission_has_a_legend_and_a_knowledge_panel(field, knowledge, tm
     assert (first[:, right] != last[:, right]).any()
 
 
+def test_animate_mission_frames_share_one_palette_so_still_parts_keep_their_colour(
+    field, knowledge, tmp_path
+):
+    _mean, std = knowledge
+    maps = [(t, (1.0 - t / 8.0) * std) for t in np.linspace(0.0, 8.0, 14)]  # > 10 snapshots
+    out = animate_mission(
+        tmp_path / "anim.gif", field=field, legs=LEGS, t_end=8.0, source=(3.0, 3.0), frames=16,
+        fps=4, knowledge=maps, focus_robot=0,
+    )  # fmt: skip
+    frames = []
+    with Image.open(out) as im:
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB")).astype(int))
+    # One palette for all frames: what stays still in the picture keeps its colour exactly
+    # from frame to frame (the legend, at the right; with a median cut per frame 28,275 of its
+    # pixels changed), and the palette still holds the σ maps' colours.
+    w = frames[0].shape[1]
+    legend = [f[:, int(0.88 * w) :] for f in frames]
+    assert all((part == legend[0]).all() for part in legend[1:])
+    colours = [len(np.unique(f.reshape(-1, 3), axis=0)) for f in frames]
+    assert min(colours) > 20  # and it holds the maps' colours (not a few flat ones)
+
+
 def test_animate_mission_rejects_no_frames(field, tmp_path):
     with pytest.raises(ValueError, match="frames and fps must be >= 1"):
         animate_mission(tmp_path / "x.gif", field=field, legs=LEGS, t_end=1.0, source=(0, 0),
