@@ -77,24 +77,24 @@ def test_a_pass_with_another_result_fails_the_bench(monkeypatch):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # six `swarm run` children: ~30 s of CPU, far more on a throttled box
-def test_the_cli_runs_real_missions_in_two_passes_and_prints_them_as_json():
-    # Through the CLI, as a user runs it: two passes of the size and of the parallel pair (each
-    # pass asserts --processes 2 gives --processes 1's result, and the second pass the first's)
-    argv = ["bench", "scale", "--robots", "2", "--passes", "2", "--parallel-robots", "2"]
+@pytest.mark.timeout(900)  # three `swarm run` children: ~15 s of CPU, far more on a throttled box
+def test_the_cli_runs_real_missions_and_prints_them_as_json():
+    # Through the CLI, as a user runs it: the size, then the parallel pair (which asserts that
+    # --processes 2 gives --processes 1's result); more passes are the fakes' test above
+    argv = ["bench", "scale", "--robots", "2", "--passes", "1", "--parallel-robots", "2"]
     done = subprocess.run(
         [sys.executable, "-m", "swarm.cli", *argv], capture_output=True, text=True, timeout=900
     )
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert (out["passes"], out["robots"], out["parallel_robots"]) == (2, [2], 2)
-    walls = out["case4_2_robots_wall_s_runs"]
-    assert len(walls) == 2 and all(w > 0 for w in walls)
-    assert out["case4_2_robots_completion_s"] > 0
+    assert (out["passes"], out["robots"], out["parallel_robots"]) == (1, [2], 2)
+    assert out["case4_2_robots_wall_s"] > 0 and out["case4_2_robots_completion_s"] > 0
     assert out["case4_2_robots_rtf"] == round(
         out["case4_2_robots_t_end_s"] / out["case4_2_robots_wall_s"], 2
     )
     # a child's own peak (a Python process with numpy, scipy and Zenoh: tens of MiB or more)
     assert 30 < out["case4_2_robots_peak_rss_mib"] < 4096
-    assert len(out["parallel_speedup_runs"]) == 2
-    assert out["parallel_speedup"] > 0
+    assert out["parallel_speedup"] == round(
+        out["parallel_wall_s_processes_1"] / out["parallel_wall_s_processes_2"], 2
+    )
+    assert not any(k.endswith("_runs") for k in out)  # one pass: no lists
