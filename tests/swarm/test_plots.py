@@ -289,7 +289,7 @@ def test_animate_mission_frames_share_one_palette_so_still_parts_keep_their_colo
     w = frames[0].shape[1]
     legend = [f[:, int(0.88 * w) :] for f in frames]
     assert all((part == legend[0]).all() for part in legend[1:])
-    colours = [len(np.unique(f.reshape(-1, 3), axis=0)) for f in frames]
+    colours = [len(np.unique(f.reshape(-1, 3) @ [65536, 256, 1])) for f in frames]  # RGB as one int
     assert min(colours) > 20  # and it holds the maps' colours (not a few flat ones)
 
 
