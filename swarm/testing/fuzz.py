@@ -10,9 +10,9 @@ checked too:
   always gives the same options);
 - :func:`placement_diff`: run a mission with each ``--processes`` value as a ``swarm run``
   child, and compare each folder with the first one's (:func:`~swarm.testing.run_diff`);
-- ``python -m swarm.testing.fuzz --minutes 10 --out DIR``: a campaign, one random mission after
-  another until the time is up; each mission that differs is kept in ``DIR`` with its command
-  lines and the differences.
+- ``python -m swarm.testing.fuzz --minutes 10 --out DIR [--robots 10-40] [--t-max 30-100]``:
+  a campaign, one random mission after another until the time is up; each mission that
+  differs is kept in ``DIR`` with its command lines and the differences.
 
 A campaign of this kind (a throwaway script that compared results only) found two defects
 (``docs/performance.md``, Round 10). Give your own
@@ -31,6 +31,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 __all__ = ["FAULT_KINDS", "RandomMission", "placement_diff", "random_mission"]
 
@@ -214,6 +215,22 @@ def placement_diff(
     return [f"processes {p}: {line}" for p, out in rest for line in run_diff(first, out)]
 
 
+def _span(kind: type) -> Any:
+    """An argparse type for ``LO-HI`` (or one value, ``N``) as a ``(low, high)`` pair."""
+
+    def parse(text: str) -> tuple[Any, Any]:
+        try:
+            lo, _, hi = text.partition("-")
+            pair = (kind(lo), kind(hi or lo))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected LO-HI, got {text!r}") from None
+        if not 0 < pair[0] <= pair[1]:
+            raise argparse.ArgumentTypeError(f"expected 0 < LO <= HI, got {text!r}")
+        return pair
+
+    return parse
+
+
 def _campaign(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m swarm.testing.fuzz",
@@ -225,10 +242,14 @@ def _campaign(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--processes", default="0,1,2", help="placements (default 0,1,2)")
     parser.add_argument("--policy", action="append", help="a policy to draw from; repeatable")
     parser.add_argument("--scenario", action="append", help="a scenario to draw from; repeatable")
+    parser.add_argument("--robots", type=_span(int), default=(2, 8), metavar="LO-HI",
+                        help="swarm sizes (default 2-8)")  # fmt: skip
+    parser.add_argument("--t-max", type=_span(float), default=(30.0, 150.0), metavar="LO-HI",
+                        help="time limits, s (default 30-150)")  # fmt: skip
     parser.add_argument("--out", type=Path, required=True, help="a folder for the findings")
     args = parser.parse_args(argv)
     placements = [int(p) for p in args.processes.split(",")]
-    choice = {}
+    choice: dict[str, Any] = {"robots": args.robots, "t_max": args.t_max}
     if args.policy:
         choice["policies"] = args.policy
     if args.scenario:

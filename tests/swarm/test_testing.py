@@ -489,3 +489,20 @@ def test_random_missions_repeat_across_placements_in_every_data_file(tmp_path):
     for seed in (4, 27):
         mission = random_mission(seed, robots=(3, 5), t_max=(20.0, 50.0))
         assert placement_diff(mission, (0, 2), root=tmp_path / str(seed)) == [], str(mission)
+
+
+def test_a_campaign_runs_missions_until_its_time_is_up_and_keeps_only_what_differs(
+    tmp_path, capsys
+):
+    from swarm.testing.fuzz import _campaign
+
+    argv = ["--minutes", "0.0001", "--scenario", "smoke", "--robots", "2-3", "--t-max", "10",
+            "--processes", "0,1", "--out", str(tmp_path)]  # fmt: skip
+    assert _campaign(argv) == 0  # the time is up after the first mission
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("same     swarm run smoke --robots ") and "--t-max 10 " in out[0]
+    assert out[-1] == "1 missions, 0 differed or failed (seeds 0..0)"
+    assert list(tmp_path.iterdir()) == []  # a mission that agreed leaves nothing behind
+    with pytest.raises(SystemExit) as bad:
+        _campaign(["--robots", "5-3", "--out", str(tmp_path)])
+    assert bad.value.code == 2
