@@ -25,6 +25,7 @@ import argparse
 import json
 import random
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -32,6 +33,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from swarm.cli.argtypes import NONNEG_FLOAT, NONNEG_INT, POSITIVE_FLOAT, POSITIVE_INT
 
 __all__ = ["FAULT_KINDS", "RandomMission", "placement_diff", "random_mission"]
 
@@ -215,20 +218,23 @@ def placement_diff(
     return [f"processes {p}: {line}" for p, out in rest for line in run_diff(first, out)]
 
 
-def _span(kind: type) -> Any:
-    """An argparse type for ``LO-HI`` (or one value, ``N``) as a ``(low, high)`` pair."""
+def _span(value: Any) -> Any:
+    """An argparse type for ``LO-HI`` (or one value, ``N``) as a ``(low, high)`` pair, each end
+    read by ``value`` (one of :mod:`swarm.cli.argtypes`' checked numbers)."""
 
     def parse(text: str) -> tuple[Any, Any]:
-        try:
-            lo, _, hi = text.partition("-")
-            pair = (kind(lo), kind(hi or lo))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected LO-HI, got {text!r}") from None
-        if not 0 < pair[0] <= pair[1]:
-            raise argparse.ArgumentTypeError(f"expected 0 < LO <= HI, got {text!r}")
+        lo, _, hi = text.partition("-")
+        pair = (value(lo), value(hi or lo))
+        if pair[0] > pair[1]:
+            raise argparse.ArgumentTypeError(f"expected LO <= HI (got {text!r})")
         return pair
 
     return parse
+
+
+def _placements(text: str) -> list[int]:
+    """``0,1,2`` -> [0, 1, 2], in the order given (the first is the reference)."""
+    return [int(NONNEG_INT(p)) for p in text.split(",")]
 
 
 def _campaign(argv: Sequence[str] | None = None) -> int:
@@ -237,18 +243,19 @@ def _campaign(argv: Sequence[str] | None = None) -> int:
         description="Random missions, each run in several placements and compared "
         "(swarm.testing.fuzz). Exit status 1 when a mission differed or failed.",
     )
-    parser.add_argument("--minutes", type=float, default=10.0, help="how long (default 10)")
-    parser.add_argument("--start", type=int, default=0, help="the first mission seed")
-    parser.add_argument("--processes", default="0,1,2", help="placements (default 0,1,2)")
+    parser.add_argument("--minutes", type=NONNEG_FLOAT, default=10.0, help="how long (10)")
+    parser.add_argument("--start", type=NONNEG_INT, default=0, help="the first mission seed")
+    parser.add_argument("--processes", type=_placements, default=[0, 1, 2],
+                        help="placements, the reference first (default 0,1,2)")  # fmt: skip
     parser.add_argument("--policy", action="append", help="a policy to draw from; repeatable")
     parser.add_argument("--scenario", action="append", help="a scenario to draw from; repeatable")
-    parser.add_argument("--robots", type=_span(int), default=(2, 8), metavar="LO-HI",
+    parser.add_argument("--robots", type=_span(POSITIVE_INT), default=(2, 8), metavar="LO-HI",
                         help="swarm sizes (default 2-8)")  # fmt: skip
-    parser.add_argument("--t-max", type=_span(float), default=(30.0, 150.0), metavar="LO-HI",
-                        help="time limits, s (default 30-150)")  # fmt: skip
+    parser.add_argument("--t-max", type=_span(POSITIVE_FLOAT), default=(30.0, 150.0),
+                        metavar="LO-HI", help="time limits, s (default 30-150)")  # fmt: skip
     parser.add_argument("--out", type=Path, required=True, help="a folder for the findings")
     args = parser.parse_args(argv)
-    placements = [int(p) for p in args.processes.split(",")]
+    placements = args.processes
     choice: dict[str, Any] = {"robots": args.robots, "t_max": args.t_max}
     if args.policy:
         choice["policies"] = args.policy
@@ -272,8 +279,6 @@ def _campaign(argv: Sequence[str] | None = None) -> int:
             (folder / "finding.json").write_text(json.dumps(record, indent=1) + "\n")
             print(f"DIFFERS  {mission}\n  " + "\n  ".join(lines[:6]), flush=True)
         else:
-            import shutil
-
             shutil.rmtree(folder, ignore_errors=True)
             print(f"same     {mission}", flush=True)
         seed += 1
