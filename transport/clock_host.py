@@ -148,6 +148,12 @@ class ClockHost:
         self._counts: dict[str, dict[int, int]] = {}
         self._queue: list[tuple[float, int, int, int]] = []
         self._horizons: set[int] = set()
+        # The bytes of each participant's last release from another process, so that a repeat
+        # (the coordinator repeats a release until its step is answered: ~3 repeats a release
+        # at 1000 robots, each carrying a cut of every sender) is recognised without unpacking.
+        self._release_bytes: dict[int, bytes] = {}
+        self._releases_by_bytes: dict[bytes, tuple[int, int]] = {}
+        self.repeats_skipped = 0
         self._closed = False
         self._rep = bus.publisher(keys.clock(run, "rep", self.id), reliable=True, block=True)
         bus.local.setdefault(("vclock-hosts", self.run), {})[self.id] = self
@@ -394,12 +400,43 @@ class ClockHost:
             self._rep.put(msgpack.packb(msg))
 
     def _on_ctl(self, key: str, data: bytes) -> None:
+        known = self._releases_by_bytes.get(data)
+        if known is not None and not self._closed:
+            p = self.participants.get(known[0])
+            if p is not None and self._repeated_release(p, known[1]):
+                self.repeats_skipped += 1
+                return  # the same bytes as a release handled already: handled as a repeat
         try:
             msg = msgpack.unpackb(data, strict_map_key=False)
         except Exception:
             log.error("clock host %s: malformed control message on %s", self.id, key)
             return
         self._on_ctl_msg(msg)
+        pid, step = msg.get("pid"), msg.get("step")
+        if type(pid) is int and type(step) is int and "g" not in msg and pid in self.participants:
+            self._remember_release(pid, step, data)
+
+    def _remember_release(self, pid: int, step: int, data: bytes) -> None:
+        """Keep the bytes of ``pid``'s latest release (one per participant). What they are
+        taken for is checked when a repeat comes (:meth:`_repeated_release`), so keeping
+        them for a release that was refused changes nothing."""
+        old = self._release_bytes.get(pid)
+        if old == data:
+            return
+        if old is not None:
+            self._releases_by_bytes.pop(old, None)
+        self._release_bytes[pid] = data
+        self._releases_by_bytes[data] = (pid, step)
+
+    def _repeated_release(self, p: Participant, step: int) -> bool:
+        """Handle a release of ``p``'s step ``step`` if it is one ``p`` has had (True): its
+        gate is open or the step ran. If the step ran and ``p`` is blocked again or done, the
+        coordinator may have lost the report that answered it, so the report is repeated."""
+        if step <= p.step or p.pid in self._gates:
+            if step <= p.step and p.state in ("blocked", "done"):
+                self._report(p)  # our report may have been lost: repeat it
+            return True
+        return False
 
     def _on_ctl_msg(self, msg: dict) -> None:
         if self._closed:
@@ -416,9 +453,7 @@ class ClockHost:
         if p is None:
             return
         step = msg["step"]
-        if step <= p.step or p.pid in self._gates:
-            if step <= p.step and p.state in ("blocked", "done"):
-                self._report(p)  # our report may have been lost: repeat it
+        if self._repeated_release(p, step):
             return
         if p.state != "blocked":
             log.warning("clock host: release of participant %d while %s", p.pid, p.state)

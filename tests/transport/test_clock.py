@@ -213,6 +213,58 @@ async def test_a_long_step_is_repeated_ever_less_often(bus, run_id, monkeypatch)
     assert stats["resent"] >= len(gaps)
 
 
+async def test_a_repeated_release_from_another_process_is_not_unpacked_again(
+    hub, run_id, monkeypatch
+):
+    """A host recognises a repeat of a release by its bytes (the coordinator sends the same
+    bytes each time) and handles it without unpacking it: while a long step runs, and after it,
+    when the step's answer was lost and the repeat is what makes the host repeat its report.
+    The trace is the one-at-a-time schedule's."""
+    unpacked: list[tuple[int, int]] = []
+    on_ctl_msg = ClockHost._on_ctl_msg
+
+    def counted(self, msg):
+        if "pid" in msg:
+            unpacked.append((msg["pid"], msg["step"]))
+        on_ctl_msg(self, msg)
+
+    monkeypatch.setattr(ClockHost, "_on_ctl_msg", counted)
+    dropped: list[int] = []
+    publish_report = ClockHost._publish_report
+
+    def lose_one_answer(self, ps, *, gone=False):
+        if not dropped and long_step and any(p.pid == 0 and p.step > 0 for p in ps):
+            dropped.append(ps[0].pid)  # the answer of participant 0's long step: lost
+            return
+        publish_report(self, ps, gone=gone)
+
+    monkeypatch.setattr(ClockHost, "_publish_report", lose_one_answer)
+    coord = VirtualCoordinator(hub, run_id, {0, 1}, record=True, resend_s=0.05, batch="off")
+    long_step: list[int] = []
+    async with await Bus.open(BusConfig.client(hub.locators)) as other:
+        host = ClockHost(other, run_id)  # not on the coordinator's bus: releases come as bytes
+
+        async def slow(pid: int) -> None:
+            async with host.participant(pid, 0, streams=("radio",), publishes=("radio",)) as p:
+                await p.sleep_until(1.0 + pid)
+                if pid == 0:
+                    long_step.append(p.step)
+                    await asyncio.sleep(1.0)  # a long step: its release is repeated meanwhile
+                p.publish("radio", b"x")
+                await p.sleep_until(5.0)
+
+        tasks = [asyncio.ensure_future(slow(p)) for p in (0, 1)]
+        stats = await asyncio.wait_for(coord.run(), 30)
+        await asyncio.gather(*tasks)
+        skipped = host.repeats_skipped
+        await host.close()
+    await coord.close()
+    assert stats["reason"] == "finished" and coord.log == [(1.0, 0), (2.0, 1), (5.0, 0), (5.0, 1)]
+    assert dropped == [0]  # the long step's answer was lost, and the run still finished
+    assert stats["resent"] >= 3 and skipped >= 3  # 0.05 + 0.1 + 0.2 < 1 s, with late timers
+    assert len(unpacked) == len(set(unpacked)) == 4  # each release unpacked once, repeats never
+
+
 async def test_a_lost_release_is_repeated_until_it_arrives(bus, run_id, monkeypatch):
     # The first two releases a host receives are lost (a hub outage): the coordinator repeats
     # them, and the run is the reference heap's.
