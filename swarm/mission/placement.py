@@ -5,7 +5,8 @@ and the simulator, and leaves the robots to a :class:`Placement`:
 
 - :class:`InProcess` — every robot an asyncio task of this process, on one embedded session;
 - :class:`SpawnedWorkers` — ``P`` spawned worker processes (never fork: see ``notes/zenoh.md``),
-  each hosting a contiguous share of the robots on a client session of a loopback hub;
+  each hosting every ``P``-th robot (:func:`split_robots`) on a client session of a loopback
+  hub;
 - :class:`External` — the robots run elsewhere (``swarm agents`` on other machines); the runner
   only waits for them on the bus it was given;
 - :class:`WorkersOnHub` — spawned workers as above, but on a hub that already runs (a test's
@@ -49,15 +50,21 @@ WORKER_EXIT_WAIT_S = 10.0
 
 
 def split_robots(n: int, processes: int) -> list[list[int]]:
-    """Contiguous shares of ``range(n)`` for ``processes`` workers (consecutive ids together)."""
+    """The shares of ``range(n)`` for ``processes`` workers, dealt out in turn: robot ``i`` on
+    worker ``i mod P``.
+
+    The placement never changes a result, only the speed. With a radio latency the virtual
+    clock runs robots of different workers at once (parallel virtual time), and a worker then
+    idles when its own robots are not due while the others' are. Robots with neighbouring ids
+    tend to be due at the same times (they start side by side, with legs of the same length),
+    so consecutive ids in one worker left it idle while the other worked: ``case2`` with 60
+    robots and latency 0.1 s over two workers took 14.5 s in contiguous shares and 10.6 s dealt
+    out, case 4 with 100 robots 75.8 s and 66.5 s (docs/performance.md, Round 12). Without
+    latency a host releases its own robots in a row (grants), which consecutive ids lengthen,
+    but there every release waits for a decision either way (the same wall time, measured).
+    """
     processes = max(1, min(processes, n))
-    base, extra = divmod(n, processes)
-    shares, start = [], 0
-    for i in range(processes):
-        size = base + (1 if i < extra else 0)
-        shares.append(list(range(start, start + size)))
-        start += size
-    return shares
+    return [list(range(k, n, processes)) for k in range(processes)]
 
 
 class Placement(ABC):
@@ -143,11 +150,11 @@ class InProcess(Placement):
 
 
 class SpawnedWorkers(Placement):
-    """Spawned worker processes on a loopback hub (the runner's session), each hosting
-    contiguous robot ids.
+    """Spawned worker processes on a loopback hub (the runner's session), each hosting every
+    ``P``-th robot.
 
     Args:
-        processes: how many workers (robots split into contiguous shares).
+        processes: how many workers (robots dealt out by :func:`split_robots`).
         hub: the runner's bus (default: router mode on a free loopback port, plain TCP);
             ``swarm run --tls`` passes one with the hub's certificate and access control.
         workers: instead of ``processes``: per worker, the robot ids it hosts and the keyword
@@ -254,7 +261,7 @@ class SpawnedWorkers(Placement):
 class WorkersOnHub(SpawnedWorkers):
     """Spawned worker processes on a hub that already runs; the runner is a client of it too.
 
-    Like :class:`SpawnedWorkers` (contiguous shares, one client session per worker), but
+    Like :class:`SpawnedWorkers` (the same shares, one client session per worker), but
     nobody here listens: the runner's bus is ``BusConfig.client(endpoints)`` and every worker
     connects to ``endpoints``. The hub outlives the mission and may be shared by others (each
     run's keys live under its own run id).

@@ -21,11 +21,13 @@ def _result(spec, processes=0):
     return assemble_result(run_mission_sync(spec, processes), processes)
 
 
-def test_split_robots_is_contiguous_and_complete():
-    assert split_robots(5, 2) == [[0, 1, 2], [3, 4]]
-    assert split_robots(5, 3) == [[0, 1], [2, 3], [4]]
+def test_split_robots_deals_the_ids_out_in_turn():
+    assert split_robots(5, 2) == [[0, 2, 4], [1, 3]]
+    assert split_robots(5, 3) == [[0, 3], [1, 4], [2]]
     assert split_robots(2, 5) == [[0], [1]]
-    assert [i for share in split_robots(17, 4) for i in share] == list(range(17))
+    shares = split_robots(17, 4)
+    assert sorted(i for share in shares for i in share) == list(range(17))
+    assert [len(share) for share in shares] == [5, 4, 4, 4]
 
 
 def test_case2_five_robots_finds_the_source():
@@ -133,8 +135,8 @@ async def test_sigkill_of_a_worker_does_not_stop_the_mission():
     out = await asyncio.wait_for(run_mission(spec, 3, progress=progress), 150)
     r = assemble_result(out, 3)
     assert killed, "the mission ended before a worker could be killed"
-    # Each worker hosts two consecutive robots: exactly one pair is lost, the others went on.
-    assert r.lost_robots in ([0, 1], [2, 3], [4, 5])
+    # Each worker hosts two robots (i and i + 3): exactly one pair is lost, the others went on.
+    assert r.lost_robots in ([0, 3], [1, 4], [2, 5])
     assert r.reason in ("found", "timeout")
     survivors = [i for i in range(6) if i not in r.lost_robots]
     assert all(r.decisions[i] >= 3 for i in survivors)
@@ -300,7 +302,7 @@ def test_host_groups_follow_the_placement():
     from swarm.mission.placement import InProcess, SpawnedWorkers
 
     assert InProcess().groups([0, 1, 2, 4, 5], 6) == [[0, 1, 2, 4, 5]]
-    assert SpawnedWorkers(3).groups([0, 1, 2, 4, 5], 6) == [[0, 1], [2], [4, 5]]
+    assert SpawnedWorkers(3).groups([0, 1, 2, 4, 5], 6) == [[0], [1, 4], [2, 5]]
     assert SpawnedWorkers(2).groups([], 6) == []
 
 
