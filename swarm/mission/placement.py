@@ -56,13 +56,13 @@ def split_robots(n: int, processes: int) -> list[list[int]]:
     The placement never changes a result, only the speed. With a radio latency the virtual
     clock runs robots of different workers at once (parallel virtual time), and a worker then
     idles when its own robots are not due while the others' are. Robots with neighbouring ids
-    tend to be due at the same times (they start side by side, with legs of the same length),
-    so consecutive ids in one worker left it idle while the other worked: ``case2`` with 60
-    robots and latency 0.1 s over two workers took 14.5 s in contiguous shares and 10.6 s dealt
-    out, case 4 with 100 robots 75.8 s and 66.5 s (docs/performance.md, Round 12). Without
-    latency a host releases its own robots in a row (grants), which consecutive ids lengthen,
-    but there every release waits for a decision either way (the same wall time, measured).
-    """
+    tend to be due at the same times (Alg. 1 fans the first headings out by id, so legs'
+    lengths follow the id), so consecutive ids in one worker left it idle while the other
+    worked: ``case2`` with 60 robots and latency 0.1 s over two workers took 14–16 s in
+    contiguous shares and 10.4–11 s dealt out; other missions gained 0–12 %, none lost beyond
+    the box's spread (docs/performance.md, Round 12). Without latency a host releases its own
+    robots in a row (grants), which consecutive ids lengthen, but every release there waits for
+    a decision either way (the same wall time, measured)."""
     processes = max(1, min(processes, n))
     return [list(range(k, n, processes)) for k in range(processes)]
 
