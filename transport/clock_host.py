@@ -412,8 +412,10 @@ class ClockHost:
             log.error("clock host %s: malformed control message on %s", self.id, key)
             return
         self._on_ctl_msg(msg)
+        if not isinstance(msg, dict) or "g" in msg:
+            return  # grants are repeated whole and handled by their number
         pid, step = msg.get("pid"), msg.get("step")
-        if type(pid) is int and type(step) is int and "g" not in msg and pid in self.participants:
+        if type(pid) is int and type(step) is int and pid in self.participants:
             self._remember_release(pid, step, data)
 
     def _remember_release(self, pid: int, step: int, data: bytes) -> None:
