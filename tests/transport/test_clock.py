@@ -168,6 +168,27 @@ async def test_a_release_delivered_twice_in_a_row_changes_nothing(bus, run_id, m
     assert (log, takes) == reference(pids, SEED, N_WAKES)
 
 
+LONG_STEP_LOG = [(1.0, 0), (2.0, 1), (5.0, 0), (5.0, 1)]
+"""The releases of :func:`_a_long_step`'s two participants."""
+
+
+def _a_long_step(host: ClockHost, seconds: float, steps: list[tuple[int, int]]) -> list:
+    """Participants 0 and 1 on ``host``, due at 1 and 2 s, each then sending a frame and sleeping
+    until 5 s; participant 0's step at 1 s takes ``seconds`` of wall time (the clock waits for
+    it), and its ``(pid, step)`` is put in ``steps`` when it starts. Returns their tasks."""
+
+    async def run(pid: int) -> None:
+        async with host.participant(pid, 0, streams=("radio",), publishes=("radio",)) as p:
+            await p.sleep_until(1.0 + pid)
+            if pid == 0:
+                steps.append((pid, p.step))
+                await asyncio.sleep(seconds)
+            p.publish("radio", b"x")
+            await p.sleep_until(5.0)
+
+    return [asyncio.ensure_future(run(p)) for p in (0, 1)]
+
+
 async def test_a_long_step_is_repeated_ever_less_often(bus, run_id, monkeypatch):
     """A release that stays unanswered is repeated after resend_s, then after twice as long
     each time up to RESEND_MAX × resend_s: the gaps between the sends of a 2 s step's release
@@ -188,22 +209,12 @@ async def test_a_long_step_is_repeated_ever_less_often(bus, run_id, monkeypatch)
 
     monkeypatch.setattr(VirtualCoordinator, "_put", timed_put)
     long_step: list[tuple[int, int]] = []
-
-    async def slow(pid: int) -> None:
-        async with host.participant(pid, 0, streams=("radio",), publishes=("radio",)) as p:
-            await p.sleep_until(1.0 + pid)
-            if pid == 0:
-                long_step.append((pid, p.step))
-                await asyncio.sleep(2.0)  # a long step: the clock waits for it
-            p.publish("radio", b"x")
-            await p.sleep_until(5.0)
-
-    tasks = [asyncio.ensure_future(slow(p)) for p in (0, 1)]
+    tasks = _a_long_step(host, 2.0, long_step)
     stats = await asyncio.wait_for(coord.run(), 30)
     await asyncio.gather(*tasks)
     await host.close()
     await coord.close()
-    assert stats["reason"] == "finished" and coord.log == [(1.0, 0), (2.0, 1), (5.0, 0), (5.0, 1)]
+    assert stats["reason"] == "finished" and coord.log == LONG_STEP_LOG
     times = sends[long_step[0]]
     gaps = [b - a for a, b in itertools.pairwise(times)]
     waits = [min(resend_s * 2**i, RESEND_MAX * resend_s) for i in range(len(gaps))]
@@ -221,6 +232,7 @@ async def test_a_repeated_release_from_another_process_is_not_unpacked_again(
     when the step's answer was lost and the repeat is what makes the host repeat its report.
     The trace is the one-at-a-time schedule's."""
     unpacked: list[tuple[int, int]] = []
+    long_step: list[tuple[int, int]] = []
     on_ctl_msg = ClockHost._on_ctl_msg
 
     def counted(self, msg):
@@ -240,26 +252,15 @@ async def test_a_repeated_release_from_another_process_is_not_unpacked_again(
 
     monkeypatch.setattr(ClockHost, "_publish_report", lose_one_answer)
     coord = VirtualCoordinator(hub, run_id, {0, 1}, record=True, resend_s=0.05, batch="off")
-    long_step: list[int] = []
     async with await Bus.open(BusConfig.client(hub.locators)) as other:
         host = ClockHost(other, run_id)  # not on the coordinator's bus: releases come as bytes
-
-        async def slow(pid: int) -> None:
-            async with host.participant(pid, 0, streams=("radio",), publishes=("radio",)) as p:
-                await p.sleep_until(1.0 + pid)
-                if pid == 0:
-                    long_step.append(p.step)
-                    await asyncio.sleep(1.0)  # a long step: its release is repeated meanwhile
-                p.publish("radio", b"x")
-                await p.sleep_until(5.0)
-
-        tasks = [asyncio.ensure_future(slow(p)) for p in (0, 1)]
+        tasks = _a_long_step(host, 1.0, long_step)  # its release is repeated meanwhile
         stats = await asyncio.wait_for(coord.run(), 30)
         await asyncio.gather(*tasks)
         skipped = host.repeats_skipped
         await host.close()
     await coord.close()
-    assert stats["reason"] == "finished" and coord.log == [(1.0, 0), (2.0, 1), (5.0, 0), (5.0, 1)]
+    assert stats["reason"] == "finished" and coord.log == LONG_STEP_LOG
     assert dropped == [0]  # the long step's answer was lost, and the run still finished
     assert stats["resent"] >= 3 and skipped >= 3  # 0.05 + 0.1 + 0.2 < 1 s, with late timers
     assert len(unpacked) == len(set(unpacked)) == 4  # each release unpacked once, repeats never
